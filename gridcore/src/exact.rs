@@ -1,0 +1,170 @@
+//! Exact ray casting: a cartesian cell traversal (Amanatides-Woo) of each ray's xy projection.
+//!
+//! The traversal runs in the continuous grid coordinates of [`crate::geometry::grid_coords`], in
+//! f64, so that the ray's last cell is exactly the cell that [`crate::geometry::cell_of`] gives
+//! the point.
+//!
+//! Tie rule: where the projection passes exactly through a cell corner (both borders crossed at
+//! the same f64 parameter), the traversal steps diagonally: the two cells that only touch the
+//! corner are crossed with zero length and are not transmissions.
+
+use crate::geometry::{cell_of_grid_coords, grid_coords, COLS, ROWS, SENSOR_CELL};
+
+/// Grid coordinates of the sensor origin.
+#[inline(always)]
+fn origin() -> (f64, f64) {
+    grid_coords(0.0, 0.0)
+}
+
+/// Calls `visit(index, t_entry, t_exit)` for every cell the xy projection of the ray from the
+/// sensor origin to `(px, py)` transmits through, in order from the sensor outwards. `t` is the
+/// ray parameter in `[0, 1]` (0 at the sensor, 1 at the point). The cell holding the point is
+/// not visited; a ray whose point is outside the grid is followed to the grid border.
+#[inline(always)]
+pub(crate) fn trace(px: f32, py: f32, mut visit: impl FnMut(usize, f64, f64)) {
+    let (u0, v0) = origin();
+    let (u1, v1) = grid_coords(f64::from(px), f64::from(py));
+    let du = u1 - u0;
+    let dv = v1 - v0;
+    // Callers pass finite points only; no xy extent means no cell is crossed.
+    if du == 0.0 && dv == 0.0 {
+        return;
+    }
+    // The point's cell, or a never-matching index when it is outside the grid.
+    let end_index = cell_of_grid_coords(u1, v1).map_or(usize::MAX, |c| c.linear());
+    // Saturating casts: only used to stop stepping past the point's row / column.
+    let end_col = libm::floor(u1) as i64;
+    let end_row = libm::floor(v1) as i64;
+
+    let mut col = SENSOR_CELL.col as i64;
+    let mut row = SENSOR_CELL.row as i64;
+    let step_col: i64 = if du > 0.0 { 1 } else { -1 };
+    let step_row: i64 = if dv > 0.0 { 1 } else { -1 };
+    let step_col_index: isize = if du > 0.0 { 1 } else { -1 };
+    let step_row_index: isize = if dv > 0.0 {
+        COLS as isize
+    } else {
+        -(COLS as isize)
+    };
+    let (mut t_max_col, t_delta_col) = if du == 0.0 {
+        (f64::INFINITY, f64::INFINITY)
+    } else {
+        let border = if du > 0.0 {
+            (col + 1) as f64
+        } else {
+            col as f64
+        };
+        ((border - u0) / du, 1.0 / du.abs())
+    };
+    let (mut t_max_row, t_delta_row) = if dv == 0.0 {
+        (f64::INFINITY, f64::INFINITY)
+    } else {
+        let border = if dv > 0.0 {
+            (row + 1) as f64
+        } else {
+            row as f64
+        };
+        ((border - v0) / dv, 1.0 / dv.abs())
+    };
+
+    let mut index = SENSOR_CELL.linear();
+    let mut t_entry = 0.0f64;
+    loop {
+        if index == end_index {
+            return;
+        }
+        let t_exit = t_max_col.min(t_max_row).min(1.0);
+        visit(index, t_entry, t_exit);
+
+        // Never step past the point's column or row: keeps rounding from overshooting the
+        // point's cell and bounds the loop. A tie (an exact corner) steps diagonally.
+        let mut go_col = t_max_col <= t_max_row && col != end_col;
+        let mut go_row = t_max_row <= t_max_col && row != end_row;
+        if !go_col && !go_row {
+            if col == end_col {
+                go_row = true;
+            } else {
+                go_col = true;
+            }
+        }
+        if go_col {
+            col += step_col;
+            if col < 0 || col >= COLS as i64 {
+                return;
+            }
+            index = index.wrapping_add_signed(step_col_index);
+            t_entry = t_max_col;
+            t_max_col += t_delta_col;
+        }
+        if go_row {
+            row += step_row;
+            if row < 0 || row >= ROWS as i64 {
+                return;
+            }
+            index = index.wrapping_add_signed(step_row_index);
+            t_entry = t_entry.max(t_max_row);
+            t_max_row += t_delta_row;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::{cell_of, CellIndex};
+
+    fn cells(px: f32, py: f32) -> ([usize; 2048], usize) {
+        let mut out = [0usize; 2048];
+        let mut n = 0;
+        trace(px, py, |i, t0, t1| {
+            assert!(t0 <= t1, "t_entry {t0} > t_exit {t1}");
+            out[n] = i;
+            n += 1;
+        });
+        (out, n)
+    }
+
+    #[test]
+    fn straight_ray_along_x() {
+        // From the sensor cell (col 500) to a point in col 510: cells 500..=509 transmit.
+        let (c, n) = cells(1.0, 0.0);
+        assert_eq!(cell_of(1.0, 0.0), CellIndex::new(250, 510));
+        assert_eq!(n, 10);
+        for (k, &i) in c[..n].iter().enumerate() {
+            assert_eq!(i, CellIndex::new(250, 500 + k).unwrap().linear());
+        }
+    }
+
+    #[test]
+    fn point_in_sensor_cell_transmits_nothing() {
+        assert_eq!(cells(0.01, -0.02).1, 0);
+        assert_eq!(cells(0.0, 0.0).1, 0);
+    }
+
+    #[test]
+    fn outside_point_is_clipped_at_the_border() {
+        // 1e6 m ahead: every column from the sensor's to the last one.
+        let (_, n) = cells(1.0e6, 0.0);
+        assert_eq!(n, COLS - 500);
+        let (_, n) = cells(0.0, -1.0e6);
+        assert_eq!(n, ROWS - 250);
+    }
+
+    #[test]
+    fn oblique_ray_is_four_connected() {
+        let (c, n) = cells(0.93, 0.87);
+        let end = cell_of(0.93, 0.87).unwrap();
+        assert_eq!(end, CellIndex::new(241, 509).unwrap());
+        // No corner is hit, so every step changes one index: 9 + 9 cells.
+        assert_eq!(n, 18);
+        for w in c[..n].windows(2) {
+            let (a, b) = (
+                CellIndex::from_linear(w[0]).unwrap(),
+                CellIndex::from_linear(w[1]).unwrap(),
+            );
+            assert_eq!(a.row.abs_diff(b.row) + a.col.abs_diff(b.col), 1);
+        }
+        let last = CellIndex::from_linear(c[n - 1]).unwrap();
+        assert_eq!(last.row.abs_diff(end.row) + last.col.abs_diff(end.col), 1);
+    }
+}

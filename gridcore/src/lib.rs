@@ -1,0 +1,51 @@
+//! gridcore: multi-layer bird's-eye grid maps from single LiDAR scans, in `no_std` Rust with no
+//! allocation and no panics.
+//!
+//! A scan of points (read in place through [`StridedPoints`]) becomes five `f32` layers on a
+//! 501 x 1001 grid of 0.1 m cells around the sensor (see [`geometry`] for the conventions):
+//! mean intensity, min and max detected height, observability (ray transmissions) and min
+//! observed height. [`GridMapper`] computes them into storage the caller provides once, either
+//! with exact ray casting ([`Mode::Exact`]) or the polar lookup-table method ([`Mode::Polar`]).
+//!
+//! ```
+//! use gridcore::{GridMapper, Layer, MapperConfig, StridedPoints, LAYERS_LEN, SCRATCH_LEN};
+//! // One point 3 m ahead, 1 m below the sensor, remission 0.5 (KITTI .bin layout).
+//! let mut bytes = Vec::new();
+//! for v in [3.0f32, 0.0, -1.0, 0.5] {
+//!     bytes.extend_from_slice(&v.to_ne_bytes());
+//! }
+//! let points = StridedPoints::from_kitti_bytes(&bytes).unwrap();
+//! let mut mapper = GridMapper::new(
+//!     vec![0.0f32; LAYERS_LEN],
+//!     vec![0u32; SCRATCH_LEN],
+//!     MapperConfig::default(),
+//! )
+//! .unwrap();
+//! let stats = mapper.compute_exact(&points);
+//! assert_eq!(stats.used, 1);
+//! let cell = gridcore::cell_of(3.0, 0.0).unwrap();
+//! assert_eq!(mapper.layers().get(Layer::Intensity, cell), 0.5);
+//! // The ray passes the 30 cells from the sensor's cell up to the point's.
+//! let obs = mapper.layers().layer(Layer::Observability);
+//! assert_eq!(obs.iter().sum::<f32>(), 30.0);
+//! ```
+//!
+//! Minimum supported Rust version: 1.81.
+#![cfg_attr(not(test), no_std)]
+#![forbid(unsafe_code)]
+#![deny(missing_docs)]
+
+mod error;
+mod exact;
+pub mod geometry;
+mod layers;
+mod mapper;
+mod points;
+pub mod polar;
+
+pub use error::Error;
+pub use geometry::{cell_of, CellIndex, Position, CELLS, COLS, ROWS, SENSOR_CELL};
+pub use layers::{GridLayers, Layer, ScanStats, LAYERS_LEN, LAYER_COUNT};
+pub use mapper::{GridMapper, MapperConfig, Mode, SCRATCH_LEN};
+pub use points::{Point, PointLayout, StridedPoints};
+pub use polar::{PolarConfig, PolarGrid, PolarLut};

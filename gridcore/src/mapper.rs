@@ -1,0 +1,319 @@
+//! The reusable grid mapper: computes the five layers of one scan after another into storage
+//! it was given once, allocating nothing.
+
+use crate::exact::trace;
+use crate::geometry::{cell_of, CELLS};
+use crate::layers::{GridLayers, Layer, ScanStats, LAYERS_LEN};
+use crate::points::StridedPoints;
+use crate::polar::{PolarGrid, PolarLut};
+use crate::Error;
+
+/// How the dense layers (observability, min observed height) are computed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Mode {
+    /// Per-ray cartesian traversal: the reference.
+    Exact,
+    /// Polar accumulation remapped through a lookup table: the paper's fast method.
+    Polar,
+}
+
+impl Mode {
+    /// `"exact"` or `"polar"`.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Mode::Exact => "exact",
+            Mode::Polar => "polar",
+        }
+    }
+}
+
+impl core::str::FromStr for Mode {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self, Error> {
+        match s {
+            "exact" => Ok(Mode::Exact),
+            "polar" => Ok(Mode::Polar),
+            _ => Err(Error::InvalidConfig),
+        }
+    }
+}
+
+/// Settings of a mapper.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+#[non_exhaustive]
+pub struct MapperConfig {
+    /// Added to every stored height [m]: 0 keeps heights in the sensor frame; the sensor's
+    /// height above the ground (1.73 m on the KITTI car) makes them heights above the ground.
+    pub height_offset_m: f32,
+}
+
+impl MapperConfig {
+    /// Sets the height offset [m].
+    pub fn with_height_offset(mut self, metres: f32) -> Self {
+        self.height_offset_m = metres;
+        self
+    }
+}
+
+/// Length in `u32` elements of the mapper's scratch buffer: per-cell point counts and the list
+/// of cells the current scan touched.
+pub const SCRATCH_LEN: usize = 2 * CELLS;
+
+/// Computes grid maps into caller-provided storage: a layer buffer of [`LAYERS_LEN`] `f32`
+/// (10.0 MB) and a scratch buffer of [`SCRATCH_LEN`] `u32` (4.0 MB). Both lengths are checked
+/// once in [`GridMapper::new`]; no method panics afterwards.
+///
+/// Per scan, only the cells the previous scan touched are reset for the sparse layers, and the
+/// dense layers are rewritten whole.
+#[derive(Debug)]
+pub struct GridMapper<F, U> {
+    layers: F,
+    scratch: U,
+    touched: usize,
+    config: MapperConfig,
+}
+
+impl<F, U> GridMapper<F, U>
+where
+    F: AsRef<[f32]> + AsMut<[f32]>,
+    U: AsRef<[u32]> + AsMut<[u32]>,
+{
+    /// Takes the storage and initialises it to an empty map. Fails with
+    /// [`Error::BufferTooShort`] when `layers` holds fewer than [`LAYERS_LEN`] values or
+    /// `scratch` fewer than [`SCRATCH_LEN`], and with [`Error::InvalidConfig`] for a non-finite
+    /// height offset.
+    pub fn new(mut layers: F, mut scratch: U, config: MapperConfig) -> Result<Self, Error> {
+        if !config.height_offset_m.is_finite() {
+            return Err(Error::InvalidConfig);
+        }
+        let l = layers
+            .as_mut()
+            .get_mut(..LAYERS_LEN)
+            .ok_or(Error::BufferTooShort)?;
+        for layer in Layer::ALL {
+            l[layer.offset()..layer.offset() + CELLS].fill(layer.empty_value());
+        }
+        scratch
+            .as_mut()
+            .get_mut(..SCRATCH_LEN)
+            .ok_or(Error::BufferTooShort)?
+            .fill(0);
+        Ok(Self {
+            layers,
+            scratch,
+            touched: 0,
+            config,
+        })
+    }
+
+    /// The settings.
+    pub fn config(&self) -> MapperConfig {
+        self.config
+    }
+
+    /// The layers of the last computed scan (empty before the first).
+    pub fn layers(&self) -> GridLayers<'_> {
+        // Length checked in `new`.
+        GridLayers::new(self.layers.as_ref()).unwrap_or(GridLayers::EMPTY)
+    }
+
+    /// Gives back the storage.
+    pub fn into_parts(self) -> (F, U) {
+        (self.layers, self.scratch)
+    }
+
+    /// Computes all five layers of `points` with exact ray casting.
+    pub fn compute_exact(&mut self, points: &StridedPoints<'_>) -> ScanStats {
+        let offset = f64::from(self.config.height_offset_m);
+        let (planes, scratch) = split(&mut self.layers, &mut self.scratch);
+        let (sparse, dense) = planes.split_at_mut(Layer::Observability.offset());
+        let (obs, minh) = dense.split_at_mut(CELLS);
+        obs.fill(0.0);
+        minh.fill(f32::NAN);
+        let mut sp = Sparse::new(sparse, scratch, self.touched, offset);
+        sp.reset();
+        let stats = sp.bin(points, |x, y, z| {
+            let zf = f64::from(z);
+            trace(x, y, |i, t_entry, t_exit| {
+                let t = if zf < 0.0 { t_exit } else { t_entry };
+                let h = (offset + zf * t) as f32;
+                if let (Some(o), Some(m)) = (obs.get_mut(i), minh.get_mut(i)) {
+                    *o += 1.0;
+                    *m = m.min(h);
+                }
+            });
+        });
+        self.touched = sp.finish();
+        stats
+    }
+
+    /// Computes all five layers of `points`, the dense ones with the polar method. `grid` is the
+    /// mapper's polar state and `lut` the shared table; both must have the same configuration
+    /// ([`Error::LutMismatch`] otherwise).
+    pub fn compute_polar<E, B>(
+        &mut self,
+        points: &StridedPoints<'_>,
+        lut: &PolarLut<E>,
+        grid: &mut PolarGrid<B>,
+    ) -> Result<ScanStats, Error>
+    where
+        E: AsRef<[u32]>,
+        B: AsRef<[f32]> + AsMut<[f32]>,
+    {
+        if lut.config() != grid.config() {
+            return Err(Error::LutMismatch);
+        }
+        let offset = f64::from(self.config.height_offset_m);
+        let (planes, scratch) = split(&mut self.layers, &mut self.scratch);
+        let (sparse, dense) = planes.split_at_mut(Layer::Observability.offset());
+        let (obs, minh) = dense.split_at_mut(CELLS);
+        let mut sp = Sparse::new(sparse, scratch, self.touched, offset);
+        sp.reset();
+        let stats = sp.bin(points, |x, y, z| grid.add_ray(x, y, z));
+        self.touched = sp.finish();
+        grid.finish(self.config.height_offset_m);
+        grid.remap(lut, obs, minh);
+        Ok(stats)
+    }
+
+    /// Computes the layers of `points` in `mode`; `polar` is needed for [`Mode::Polar`]
+    /// ([`Error::InvalidConfig`] when it is `None`).
+    pub fn compute<E, B>(
+        &mut self,
+        points: &StridedPoints<'_>,
+        mode: Mode,
+        polar: Option<(&PolarLut<E>, &mut PolarGrid<B>)>,
+    ) -> Result<ScanStats, Error>
+    where
+        E: AsRef<[u32]>,
+        B: AsRef<[f32]> + AsMut<[f32]>,
+    {
+        match (mode, polar) {
+            (Mode::Exact, _) => Ok(self.compute_exact(points)),
+            (Mode::Polar, Some((lut, grid))) => self.compute_polar(points, lut, grid),
+            (Mode::Polar, None) => Err(Error::InvalidConfig),
+        }
+    }
+}
+
+/// The checked parts of the storage (lengths verified in [`GridMapper::new`]).
+fn split<'a, F: AsMut<[f32]>, U: AsMut<[u32]>>(
+    layers: &'a mut F,
+    scratch: &'a mut U,
+) -> (&'a mut [f32], &'a mut [u32]) {
+    let l = layers.as_mut();
+    let l = l.get_mut(..LAYERS_LEN).unwrap_or(&mut []);
+    let s = scratch.as_mut();
+    let s = s.get_mut(..SCRATCH_LEN).unwrap_or(&mut []);
+    (l, s)
+}
+
+/// The sparse layers (intensity, min / max detected height) of one scan, binned per cell. The
+/// intensity sum is accumulated in f32 in the intensity plane and divided once at the end.
+struct Sparse<'a> {
+    planes: &'a mut [f32],
+    counts: &'a mut [u32],
+    touched: &'a mut [u32],
+    n_touched: usize,
+    offset: f64,
+}
+
+impl<'a> Sparse<'a> {
+    fn new(planes: &'a mut [f32], scratch: &'a mut [u32], n_touched: usize, offset: f64) -> Self {
+        let (counts, touched) = scratch.split_at_mut(scratch.len() / 2);
+        Self {
+            planes,
+            counts,
+            touched,
+            n_touched,
+            offset,
+        }
+    }
+
+    /// Empties the cells the previous scan touched.
+    fn reset(&mut self) {
+        for &i in self.touched.get(..self.n_touched).unwrap_or(&[]) {
+            let i = i as usize;
+            for layer in [
+                Layer::Intensity,
+                Layer::MinDetectedHeight,
+                Layer::MaxDetectedHeight,
+            ] {
+                if let Some(v) = self.planes.get_mut(layer.offset() + i) {
+                    *v = f32::NAN;
+                }
+            }
+            if let Some(c) = self.counts.get_mut(i) {
+                *c = 0;
+            }
+        }
+        self.n_touched = 0;
+    }
+
+    /// Bins every finite point and hands each one's ray to `ray(x, y, z)`.
+    fn bin(&mut self, points: &StridedPoints<'_>, mut ray: impl FnMut(f32, f32, f32)) -> ScanStats {
+        let mut stats = ScanStats {
+            points: points.len(),
+            ..ScanStats::default()
+        };
+        for p in points.iter() {
+            if !p.is_finite() {
+                stats.skipped_non_finite += 1;
+                continue;
+            }
+            match cell_of(p.x, p.y) {
+                Some(c) => {
+                    stats.used += 1;
+                    self.add(c.linear(), p.z, p.intensity);
+                }
+                None => stats.outside_grid += 1,
+            }
+            ray(p.x, p.y, p.z);
+        }
+        stats
+    }
+
+    #[inline(always)]
+    fn add(&mut self, i: usize, z: f32, intensity: f32) {
+        let h = (self.offset + f64::from(z)) as f32;
+        let Some(count) = self.counts.get_mut(i) else {
+            return;
+        };
+        let first = *count == 0;
+        *count = count.saturating_add(1);
+        let (int_plane, rest) = self.planes.split_at_mut(CELLS);
+        let (min_plane, max_plane) = rest.split_at_mut(CELLS);
+        if let (Some(s), Some(lo), Some(hi)) = (
+            int_plane.get_mut(i),
+            min_plane.get_mut(i),
+            max_plane.get_mut(i),
+        ) {
+            if first {
+                *s = intensity;
+                *lo = h;
+                *hi = h;
+                if let Some(t) = self.touched.get_mut(self.n_touched) {
+                    *t = i as u32;
+                    self.n_touched += 1;
+                }
+            } else {
+                *s += intensity;
+                *lo = lo.min(h);
+                *hi = hi.max(h);
+            }
+        }
+    }
+
+    /// Divides the intensity sums by the counts; returns the number of touched cells.
+    fn finish(self) -> usize {
+        for &i in self.touched.get(..self.n_touched).unwrap_or(&[]) {
+            let i = i as usize;
+            if let (Some(s), Some(&c)) = (self.planes.get_mut(i), self.counts.get(i)) {
+                if c > 1 {
+                    *s /= c as f32;
+                }
+            }
+        }
+        self.n_touched
+    }
+}

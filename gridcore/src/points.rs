@@ -1,0 +1,229 @@
+//! Strided point input: reads x, y, z and intensity in place from any packed point record
+//! (a KITTI `.bin` buffer, a `pcl::PointXYZI` array, a `sensor_msgs/PointCloud2` data block).
+
+use crate::Error;
+
+/// Where the four `f32` fields of one point record lie, in bytes from the record's start.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct PointLayout {
+    /// Bytes from one record to the next.
+    pub stride: usize,
+    /// Byte offset of x [m].
+    pub x: usize,
+    /// Byte offset of y [m].
+    pub y: usize,
+    /// Byte offset of z [m].
+    pub z: usize,
+    /// Byte offset of the intensity (remission).
+    pub intensity: usize,
+}
+
+impl PointLayout {
+    /// KITTI / SemanticKITTI `.bin`: four packed `f32` x, y, z, remission (16 bytes).
+    pub const KITTI: Self = Self {
+        stride: 16,
+        x: 0,
+        y: 4,
+        z: 8,
+        intensity: 12,
+    };
+    /// `pcl::PointXYZI`: x, y, z, padding, intensity, padding (32 bytes, intensity at 16).
+    pub const PCL_XYZI: Self = Self {
+        stride: 32,
+        x: 0,
+        y: 4,
+        z: 8,
+        intensity: 16,
+    };
+
+    /// Checks that every field fits inside one record.
+    pub fn check(&self) -> Result<(), Error> {
+        if self.stride < 4 {
+            return Err(Error::StrideTooSmall);
+        }
+        for off in [self.x, self.y, self.z, self.intensity] {
+            match off.checked_add(4) {
+                Some(end) if end <= self.stride => {}
+                _ => return Err(Error::FieldOutsideStride),
+            }
+        }
+        Ok(())
+    }
+
+    /// One past the last byte any field of a record uses.
+    fn used_bytes(&self) -> usize {
+        // `check` guarantees each offset + 4 <= stride, so no overflow here.
+        [self.x, self.y, self.z, self.intensity]
+            .into_iter()
+            .fold(0, |m, o| m.max(o + 4))
+    }
+}
+
+/// One point as read from a record, in the sensor frame.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct Point {
+    /// Forward [m].
+    pub x: f32,
+    /// Left [m].
+    pub y: f32,
+    /// Up [m].
+    pub z: f32,
+    /// Remission, sensor units (KITTI: 0 to 1).
+    pub intensity: f32,
+}
+
+impl Point {
+    /// Returns true when all four fields are finite.
+    #[inline(always)]
+    pub fn is_finite(&self) -> bool {
+        self.x.is_finite() && self.y.is_finite() && self.z.is_finite() && self.intensity.is_finite()
+    }
+}
+
+/// A checked, borrowed view of `count` point records in a byte buffer, read in native byte
+/// order (KITTI files are little-endian, as are x86-64 and ARM hosts).
+///
+/// Once [`StridedPoints::new`] succeeds, reading any point is in bounds.
+#[derive(Clone, Copy, Debug)]
+pub struct StridedPoints<'a> {
+    data: &'a [u8],
+    count: usize,
+    layout: PointLayout,
+}
+
+impl<'a> StridedPoints<'a> {
+    /// Wraps `count` records of `layout` at the start of `data`. Fails when the layout is
+    /// inconsistent or `data` is too short for `count` records (the last record only needs the
+    /// bytes its fields use, so a trailing padding may be missing).
+    pub fn new(data: &'a [u8], count: usize, layout: PointLayout) -> Result<Self, Error> {
+        layout.check()?;
+        if count > 0 {
+            let need = (count - 1)
+                .checked_mul(layout.stride)
+                .and_then(|n| n.checked_add(layout.used_bytes()))
+                .ok_or(Error::BufferTooShort)?;
+            if data.len() < need {
+                return Err(Error::BufferTooShort);
+            }
+        }
+        Ok(Self {
+            data,
+            count,
+            layout,
+        })
+    }
+
+    /// Wraps a whole KITTI `.bin` buffer; fails when its length is not a multiple of 16 bytes.
+    pub fn from_kitti_bytes(data: &'a [u8]) -> Result<Self, Error> {
+        if data.len() % PointLayout::KITTI.stride != 0 {
+            return Err(Error::PartialPoint);
+        }
+        Self::new(
+            data,
+            data.len() / PointLayout::KITTI.stride,
+            PointLayout::KITTI,
+        )
+    }
+
+    /// Number of points.
+    pub fn len(&self) -> usize {
+        self.count
+    }
+
+    /// Returns true when there is no point.
+    pub fn is_empty(&self) -> bool {
+        self.count == 0
+    }
+
+    /// The record layout.
+    pub fn layout(&self) -> PointLayout {
+        self.layout
+    }
+
+    /// Returns point `i`, or `None` when `i >= len()`.
+    pub fn get(&self, i: usize) -> Option<Point> {
+        if i >= self.count {
+            return None;
+        }
+        let start = i * self.layout.stride;
+        let rec = self.data.get(start..)?;
+        Some(read_point(rec, &self.layout))
+    }
+
+    /// Iterates over the points in order.
+    pub fn iter(&self) -> impl Iterator<Item = Point> + 'a {
+        let layout = self.layout;
+        let data = self.data;
+        (0..self.count).map(move |i| {
+            let rec = data.get(i * layout.stride..).unwrap_or(&[]);
+            read_point(rec, &layout)
+        })
+    }
+}
+
+#[inline(always)]
+fn read_f32(rec: &[u8], off: usize) -> f32 {
+    match rec.get(off..off + 4) {
+        Some(&[a, b, c, d]) => f32::from_ne_bytes([a, b, c, d]),
+        // Unreachable after `StridedPoints::new`; NaN makes the point skipped, never a panic.
+        _ => f32::NAN,
+    }
+}
+
+#[inline(always)]
+fn read_point(rec: &[u8], l: &PointLayout) -> Point {
+    Point {
+        x: read_f32(rec, l.x),
+        y: read_f32(rec, l.y),
+        z: read_f32(rec, l.z),
+        intensity: read_f32(rec, l.intensity),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn layout_checks() {
+        assert!(PointLayout::KITTI.check().is_ok());
+        assert!(PointLayout::PCL_XYZI.check().is_ok());
+        let mut l = PointLayout::KITTI;
+        l.stride = 12;
+        assert_eq!(l.check(), Err(Error::FieldOutsideStride));
+        l.stride = 0;
+        assert_eq!(l.check(), Err(Error::StrideTooSmall));
+        l = PointLayout::KITTI;
+        l.x = usize::MAX;
+        assert_eq!(l.check(), Err(Error::FieldOutsideStride));
+    }
+
+    #[test]
+    fn reads_records_in_place() {
+        let mut buf = [0u8; 32];
+        for (i, v) in [1.0f32, 2.0, 3.0, 0.5, 4.0, 5.0, 6.0, 0.25]
+            .iter()
+            .enumerate()
+        {
+            buf[i * 4..i * 4 + 4].copy_from_slice(&v.to_ne_bytes());
+        }
+        let p = StridedPoints::from_kitti_bytes(&buf).unwrap();
+        assert_eq!(p.len(), 2);
+        assert_eq!(p.get(1).unwrap().z, 6.0);
+        assert_eq!(p.iter().map(|q| q.intensity).sum::<f32>(), 0.75);
+        assert!(p.get(2).is_none());
+        assert_eq!(
+            StridedPoints::from_kitti_bytes(&buf[..31]).unwrap_err(),
+            Error::PartialPoint
+        );
+        assert_eq!(
+            StridedPoints::new(&buf, 3, PointLayout::KITTI).unwrap_err(),
+            Error::BufferTooShort
+        );
+        // The last record may lack trailing padding.
+        let pcl = PointLayout::PCL_XYZI;
+        assert!(StridedPoints::new(&buf[..20], 1, pcl).is_ok());
+        assert!(StridedPoints::new(&buf[..19], 1, pcl).is_err());
+        assert!(StridedPoints::new(&[], 0, pcl).unwrap().is_empty());
+    }
+}

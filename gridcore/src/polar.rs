@@ -1,0 +1,435 @@
+//! Polar ray accumulation and the polar-to-cartesian lookup table (the paper's method, after
+//! Homm et al. 2010).
+//!
+//! Every ray falls into one azimuth bin. Within its bin a ray passes every range bin that lies
+//! wholly between the sensor and its point, so per scan it costs O(1): the bin where it ends is
+//! counted, and one backward pass per azimuth turns "rays ending here" into "rays passing here"
+//! (a suffix sum) and "steepest ray ending here" into "steepest ray passing here" (a suffix min).
+//!
+//! The lookup table, built once, lists for every cartesian cell the polar bins that overlap it,
+//! each with a weight. The weights turn polar counts into an estimate of the exact transmission
+//! count: rays of one bin spread over its arc width `r * dtheta`, and a ray of azimuth `theta`
+//! crosses `(|cos theta| + |sin theta|) / c` cells per metre, so a bin contributes
+//! `count * (|cos| + |sin|) / (c * dtheta) * integral over (cell ∩ bin) of dA / r` to a cell.
+//! The integral is taken by supersampling each cell; samples are binned with the same function
+//! as scan points. Heights are the minimum over the overlapping bins of each bin's lowest
+//! passing height.
+
+use crate::geometry::{CellIndex, CELLS, CELL_SIZE_M, X_MIN_M, Y_MAX_M};
+use crate::Error;
+
+/// Bits of a packed table entry that hold the polar bin index.
+const BIN_BITS: u32 = 22;
+/// Bits of a packed table entry that hold the quantised weight.
+const WEIGHT_BITS: u32 = 32 - BIN_BITS;
+const WEIGHT_MASK: u32 = (1 << WEIGHT_BITS) - 1;
+/// A quantised weight `q` stands for `q / WEIGHT_SCALE`; weights are clamped to `[0, 4)`.
+const WEIGHT_SCALE: f64 = (1u32 << (WEIGHT_BITS - 2)) as f64;
+/// Most distinct polar bins one cell may gather.
+const MAX_BINS_PER_CELL: usize = 4096;
+/// Most supersamples per cell edge.
+const MAX_SAMPLES_PER_EDGE: usize = 64;
+
+/// Resolution of the polar grid.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PolarConfig {
+    /// Number of azimuth bins over a full turn, 16 to 65536.
+    pub azimuth_bins: u32,
+    /// Length of a range bin [m], 0.02 to 1.
+    pub range_bin_m: f32,
+}
+
+impl Default for PolarConfig {
+    fn default() -> Self {
+        Self {
+            azimuth_bins: 2048,
+            range_bin_m: 0.1,
+        }
+    }
+}
+
+impl PolarConfig {
+    /// Checks the ranges documented on the fields and that the bins fit the table's index.
+    pub fn check(&self) -> Result<(), Error> {
+        let ok_az = (16..=65536).contains(&self.azimuth_bins);
+        let ok_r = self.range_bin_m >= 0.02 && self.range_bin_m <= 1.0;
+        if ok_az && ok_r && self.bins() < (1usize << BIN_BITS) {
+            Ok(())
+        } else {
+            Err(Error::InvalidConfig)
+        }
+    }
+
+    /// Number of range bins: enough to reach the grid's farthest corner.
+    pub fn range_bins(&self) -> usize {
+        let corner = libm::sqrt(X_MIN_M * X_MIN_M + Y_MAX_M * Y_MAX_M);
+        libm::ceil(corner / f64::from(self.range_bin_m)) as usize + 1
+    }
+
+    /// Number of polar bins as stored, `azimuth_bins * (range_bins + 1)` (the extra bin per
+    /// azimuth holds the rays that end beyond the last range bin).
+    pub fn bins(&self) -> usize {
+        self.azimuth_bins as usize * (self.range_bins() + 1)
+    }
+
+    /// Azimuth bin of a direction `(x, y)` not at the origin.
+    #[inline(always)]
+    fn azimuth_bin(&self, x: f32, y: f32) -> usize {
+        let turns = azimuth_turns(x, y);
+        let b = (turns * self.azimuth_bins as f32) as usize;
+        b.min(self.azimuth_bins as usize - 1)
+    }
+}
+
+/// Azimuth of `(x, y)` in turns, `[0, 1]`, 0 at -x, counter-clockwise; a polynomial atan2
+/// (max error ~1e-5 rad), much cheaper than libm's and used alike for scans and the table.
+#[inline(always)]
+fn azimuth_turns(x: f32, y: f32) -> f32 {
+    let ax = if x < 0.0 { -x } else { x };
+    let ay = if y < 0.0 { -y } else { y };
+    let (lo, hi) = if ax < ay { (ax, ay) } else { (ay, ax) };
+    let a = if hi > 0.0 { lo / hi } else { 0.0 };
+    let s = a * a;
+    let mut r = ((-0.046_496_475 * s + 0.159_314_22) * s - 0.327_622_76) * s * a + a;
+    if ay > ax {
+        r = core::f32::consts::FRAC_PI_2 - r;
+    }
+    if x < 0.0 {
+        r = core::f32::consts::PI - r;
+    }
+    if y < 0.0 {
+        r = -r;
+    }
+    r * (0.5 / core::f32::consts::PI) + 0.5
+}
+
+/// The polar bin `(azimuth, range)` of a point with range `r` [m]; range `range_bins` stands for
+/// every range past the last bin.
+#[inline(always)]
+fn polar_bin(cfg: &PolarConfig, range_bins: usize, x: f32, y: f32, r: f32) -> (usize, usize) {
+    let a = cfg.azimuth_bin(x, y);
+    let j = (r / cfg.range_bin_m) as usize;
+    (a, j.min(range_bins))
+}
+
+/// The polar-to-cartesian lookup table, built once into caller-provided storage and shared
+/// read-only by any number of [`PolarGrid`]s of the same configuration.
+///
+/// Storage: `u32` values, `CELLS + 1` cell offsets followed by the packed entries (polar bin in
+/// the low 22 bits, quantised weight in the high 10); [`PolarLut::required_len`] gives the
+/// length (about 2.6 M values, 10.5 MB, for the default configuration).
+#[derive(Debug)]
+pub struct PolarLut<E> {
+    buf: E,
+    config: PolarConfig,
+}
+
+impl<E: AsRef<[u32]>> PolarLut<E> {
+    /// Length of the `u32` buffer the table needs for `config`. Runs the same sampling as
+    /// [`PolarLut::build`], so it takes as long.
+    pub fn required_len(config: PolarConfig) -> Result<usize, Error> {
+        config.check()?;
+        let mut entries = 0usize;
+        let mut scratch = CellScratch::new();
+        for cell in 0..CELLS {
+            entries += scratch.sample(&config, cell);
+        }
+        Ok(CELLS + 1 + entries)
+    }
+
+    /// The configuration the table was built for.
+    pub fn config(&self) -> PolarConfig {
+        self.config
+    }
+
+    /// Number of `(bin, weight)` entries.
+    pub fn entries(&self) -> usize {
+        self.buf.as_ref().get(CELLS).map_or(0, |&n| n as usize)
+    }
+
+    /// Gives back the storage.
+    pub fn into_inner(self) -> E {
+        self.buf
+    }
+
+    fn offsets_and_entries(&self) -> (&[u32], &[u32]) {
+        let b = self.buf.as_ref();
+        let (o, e) = b.split_at((CELLS + 1).min(b.len()));
+        (o, e)
+    }
+}
+
+impl<E: AsRef<[u32]> + AsMut<[u32]>> PolarLut<E> {
+    /// Builds the table for `config` into `buf`, which must hold at least
+    /// [`PolarLut::required_len`] values (extra length is left unused).
+    pub fn build(mut buf: E, config: PolarConfig) -> Result<Self, Error> {
+        config.check()?;
+        let b = buf.as_mut();
+        if b.len() < CELLS + 1 {
+            return Err(Error::BufferTooShort);
+        }
+        let (offsets, entries) = b.split_at_mut(CELLS + 1);
+        let mut scratch = CellScratch::new();
+        let mut n = 0usize;
+        for (cell, offset) in offsets.iter_mut().take(CELLS).enumerate() {
+            *offset = u32::try_from(n).map_err(|_| Error::InvalidConfig)?;
+            let k = scratch.sample(&config, cell);
+            let dst = entries.get_mut(n..n + k).ok_or(Error::BufferTooShort)?;
+            scratch.write_entries(dst);
+            n += k;
+        }
+        offsets[CELLS] = u32::try_from(n).map_err(|_| Error::InvalidConfig)?;
+        Ok(Self { buf, config })
+    }
+}
+
+/// Per-cell sampling state of the table builder (on the stack, no allocation).
+struct CellScratch {
+    bins: [u32; MAX_BINS_PER_CELL],
+    sums: [f32; MAX_BINS_PER_CELL],
+    len: usize,
+    samples: usize,
+}
+
+impl CellScratch {
+    fn new() -> Self {
+        Self {
+            bins: [0; MAX_BINS_PER_CELL],
+            sums: [0.0; MAX_BINS_PER_CELL],
+            len: 0,
+            samples: 1,
+        }
+    }
+
+    /// Supersamples `cell`, collecting for each polar bin the sum of `r_bin / r_sample`; returns
+    /// the number of distinct bins.
+    fn sample(&mut self, cfg: &PolarConfig, cell: usize) -> usize {
+        self.len = 0;
+        let Some(c) = CellIndex::from_linear(cell) else {
+            return 0;
+        };
+        let range_bins = cfg.range_bins();
+        let dr = f64::from(cfg.range_bin_m);
+        let x0 = X_MIN_M + c.col as f64 * CELL_SIZE_M;
+        let y1 = Y_MAX_M - c.row as f64 * CELL_SIZE_M;
+        let y0 = y1 - CELL_SIZE_M;
+        let x1 = x0 + CELL_SIZE_M;
+        // Nearest distance of the cell to the sensor decides the sampling density: about two
+        // samples across the narrowest azimuth bin the cell meets.
+        let nx = if x0 > 0.0 {
+            x0
+        } else if x1 < 0.0 {
+            -x1
+        } else {
+            0.0
+        };
+        let ny = if y0 > 0.0 {
+            y0
+        } else if y1 < 0.0 {
+            -y1
+        } else {
+            0.0
+        };
+        let near = libm::sqrt(nx * nx + ny * ny);
+        let dtheta = core::f64::consts::TAU / f64::from(cfg.azimuth_bins);
+        let want = 2.0 * CELL_SIZE_M / (near * dtheta).max(1e-9);
+        let s = (libm::ceil(want.min(MAX_SAMPLES_PER_EDGE as f64)) as usize)
+            .clamp(4, MAX_SAMPLES_PER_EDGE);
+        self.samples = s * s;
+        let step = CELL_SIZE_M / s as f64;
+        for i in 0..s {
+            let y = (y1 - (i as f64 + 0.5) * step) as f32;
+            for k in 0..s {
+                let x = (x0 + (k as f64 + 0.5) * step) as f32;
+                let r = libm::sqrtf(x * x + y * y);
+                if r <= 0.0 {
+                    continue;
+                }
+                let (a, j) = polar_bin(cfg, range_bins, x, y, r);
+                if j >= range_bins {
+                    continue;
+                }
+                // Index into the polar planes, which hold range_bins + 1 values per azimuth.
+                let bin = (a * (range_bins + 1) + j) as u32;
+                let r_bin = ((j as f64 + 0.5) * dr) as f32;
+                self.add(bin, r_bin / r);
+            }
+        }
+        self.len
+    }
+
+    fn add(&mut self, bin: u32, w: f32) {
+        // Samples arrive in scan order, so the bin is usually among the last few.
+        for k in (0..self.len).rev() {
+            if self.bins[k] == bin {
+                self.sums[k] += w;
+                return;
+            }
+        }
+        if self.len < MAX_BINS_PER_CELL {
+            self.bins[self.len] = bin;
+            self.sums[self.len] = w;
+            self.len += 1;
+        }
+    }
+
+    fn write_entries(&self, dst: &mut [u32]) {
+        let inv = 1.0 / self.samples as f64;
+        for (d, (&bin, &sum)) in dst.iter_mut().zip(self.bins.iter().zip(self.sums.iter())) {
+            let w = (f64::from(sum) * inv * WEIGHT_SCALE + 0.5) as u32;
+            *d = (bin & ((1 << BIN_BITS) - 1)) | (w.min(WEIGHT_MASK) << BIN_BITS);
+        }
+    }
+}
+
+/// Per-mapper polar accumulation state, in caller-provided `f32` storage of
+/// [`PolarGrid::required_len`] values.
+#[derive(Debug)]
+pub struct PolarGrid<B> {
+    buf: B,
+    config: PolarConfig,
+    range_bins: usize,
+}
+
+impl<B: AsRef<[f32]> + AsMut<[f32]>> PolarGrid<B> {
+    /// Length of the `f32` buffer for `config`: two planes of `azimuth_bins * (range_bins + 1)`
+    /// plus the per-azimuth and per-range factor tables.
+    pub fn required_len(config: PolarConfig) -> Result<usize, Error> {
+        config.check()?;
+        let a = config.azimuth_bins as usize;
+        let r = config.range_bins();
+        Ok(2 * a * (r + 1) + a + r)
+    }
+
+    /// Wraps `buf` (at least [`PolarGrid::required_len`] values) and fills its factor tables.
+    pub fn new(mut buf: B, config: PolarConfig) -> Result<Self, Error> {
+        let need = Self::required_len(config)?;
+        let b = buf.as_mut();
+        let b = b.get_mut(..need).ok_or(Error::BufferTooShort)?;
+        let a = config.azimuth_bins as usize;
+        let r = config.range_bins();
+        let plane = a * (r + 1);
+        let (_, tables) = b.split_at_mut(2 * plane);
+        let (g, h) = tables.split_at_mut(a);
+        let dtheta = core::f64::consts::TAU / a as f64;
+        for (k, g) in g.iter_mut().enumerate() {
+            // Centre azimuth of bin k (0 at -x, counter-clockwise).
+            let theta = (k as f64 + 0.5) * dtheta - core::f64::consts::PI;
+            let spread = libm::fabs(libm::cos(theta)) + libm::fabs(libm::sin(theta));
+            *g = (spread / (CELL_SIZE_M * dtheta) / WEIGHT_SCALE) as f32;
+        }
+        let dr = f64::from(config.range_bin_m);
+        for (j, h) in h.iter_mut().enumerate() {
+            // c / r_bin * (1 / r_bin normalisation of the table weight) -> c / r_bin overall.
+            *h = (CELL_SIZE_M * CELL_SIZE_M / ((j as f64 + 0.5) * dr)) as f32;
+        }
+        let mut grid = Self {
+            buf,
+            config,
+            range_bins: r,
+        };
+        grid.clear();
+        Ok(grid)
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> PolarConfig {
+        self.config
+    }
+
+    fn planes(&mut self) -> (&mut [f32], &mut [f32], &[f32], &[f32]) {
+        let a = self.config.azimuth_bins as usize;
+        let plane = a * (self.range_bins + 1);
+        let b = self.buf.as_mut();
+        let (ending, rest) = b.split_at_mut(plane.min(b.len()));
+        let (slope, rest) = rest.split_at_mut(plane.min(rest.len()));
+        let (g, h) = rest.split_at(a.min(rest.len()));
+        (ending, slope, g, h)
+    }
+
+    fn clear(&mut self) {
+        let (ending, slope, _, _) = self.planes();
+        ending.fill(0.0);
+        slope.fill(f32::NAN);
+    }
+
+    /// Adds the ray to `(x, y, z)`; `x`, `y` not both zero, all finite.
+    #[inline(always)]
+    pub(crate) fn add_ray(&mut self, x: f32, y: f32, z: f32) {
+        let r = libm::sqrtf(x * x + y * y);
+        // r is finite and non-negative here; zero means no xy extent.
+        if r <= 0.0 {
+            return;
+        }
+        let cfg = self.config;
+        let rb = self.range_bins;
+        let (a, j) = polar_bin(&cfg, rb, x, y, r);
+        let i = a * (rb + 1) + j;
+        let slope_val = z / r;
+        let (ending, slope, _, _) = self.planes();
+        if let (Some(e), Some(s)) = (ending.get_mut(i), slope.get_mut(i)) {
+            *e += 1.0;
+            *s = s.min(slope_val);
+        }
+    }
+
+    /// Turns "rays ending in bin" into the per-bin weight factor (passing rays times the bin's
+    /// factors) and "steepest ray ending" into the bin's lowest passing height [m].
+    pub(crate) fn finish(&mut self, height_offset: f32) {
+        let rb = self.range_bins;
+        let dr = self.config.range_bin_m;
+        let (ending, slope, g, h) = self.planes();
+        for ((e_row, s_row), &g) in ending
+            .chunks_exact_mut(rb + 1)
+            .zip(slope.chunks_exact_mut(rb + 1))
+            .zip(g.iter())
+        {
+            let mut passing = e_row[rb];
+            let mut steepest = s_row[rb];
+            for j in (0..rb).rev() {
+                let here_e = e_row[j];
+                let here_s = s_row[j];
+                let r = if steepest < 0.0 {
+                    (j + 1) as f32 * dr
+                } else {
+                    j as f32 * dr
+                };
+                e_row[j] = passing * g * h.get(j).copied().unwrap_or(0.0);
+                s_row[j] = height_offset + steepest * r;
+                passing += here_e;
+                steepest = steepest.min(here_s);
+            }
+        }
+    }
+
+    /// Writes the remapped observability and min observed height planes, then clears the
+    /// polar state for the next scan.
+    pub(crate) fn remap<E: AsRef<[u32]>>(
+        &mut self,
+        lut: &PolarLut<E>,
+        observability: &mut [f32],
+        min_observed: &mut [f32],
+    ) {
+        let (offsets, entries) = lut.offsets_and_entries();
+        let (density, height, _, _) = self.planes();
+        let cells = observability.iter_mut().zip(min_observed.iter_mut());
+        let mut start = 0usize;
+        for ((obs, minh), end) in cells.zip(offsets.iter().skip(1)) {
+            let end = *end as usize;
+            let mut acc = 0.0f32;
+            let mut low = f32::NAN;
+            for &p in entries.get(start..end).unwrap_or(&[]) {
+                let i = (p & ((1 << BIN_BITS) - 1)) as usize;
+                let w = (p >> BIN_BITS) as f32;
+                if let (Some(&d), Some(&hgt)) = (density.get(i), height.get(i)) {
+                    acc += w * d;
+                    low = low.min(hgt);
+                }
+            }
+            *obs = acc;
+            *minh = low;
+            start = end;
+        }
+        self.clear();
+    }
+}

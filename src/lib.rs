@@ -1,0 +1,5 @@
+//! semgrid: the command-line side of the stack. File formats, owned mappers, renderings and
+//! the synthetic SemanticKITTI generator; the grid computation itself lives in `gridcore`.
+
+pub mod io;
+pub mod mapper;

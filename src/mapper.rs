@@ -1,0 +1,94 @@
+//! Owned mappers for std users: gridcore's [`GridMapper`] with heap storage, and the polar
+//! lookup table built once and shared between threads.
+
+use anyhow::{anyhow, Result};
+use gridcore::{
+    GridLayers, GridMapper, MapperConfig, Mode, PolarConfig, PolarGrid, PolarLut, ScanStats,
+    StridedPoints, LAYERS_LEN, SCRATCH_LEN,
+};
+use std::sync::Arc;
+
+/// A polar lookup table on the heap, shareable between mappers (and threads).
+pub type SharedLut = Arc<PolarLut<Box<[u32]>>>;
+
+/// Builds the polar lookup table for `config` (about 0.5 s in a release build).
+pub fn build_lut(config: PolarConfig) -> Result<SharedLut> {
+    let len =
+        PolarLut::<Box<[u32]>>::required_len(config).map_err(|e| anyhow!("polar table: {e}"))?;
+    let lut = PolarLut::build(vec![0u32; len].into_boxed_slice(), config)
+        .map_err(|e| anyhow!("polar table: {e}"))?;
+    Ok(Arc::new(lut))
+}
+
+/// A grid mapper that owns its storage; reuse it scan after scan.
+pub struct Mapper {
+    inner: GridMapper<Box<[f32]>, Box<[u32]>>,
+    polar: Option<(SharedLut, PolarGrid<Box<[f32]>>)>,
+    mode: Mode,
+}
+
+impl Mapper {
+    /// A mapper for `mode`; builds a polar lookup table when `mode` is polar.
+    pub fn new(mode: Mode, config: MapperConfig) -> Result<Self> {
+        let lut = match mode {
+            Mode::Polar => Some(build_lut(PolarConfig::default())?),
+            Mode::Exact => None,
+        };
+        Self::with_lut(mode, config, lut)
+    }
+
+    /// A mapper for `mode` that uses the given shared table in polar mode.
+    pub fn with_lut(mode: Mode, config: MapperConfig, lut: Option<SharedLut>) -> Result<Self> {
+        let inner = GridMapper::new(
+            vec![0.0f32; LAYERS_LEN].into_boxed_slice(),
+            vec![0u32; SCRATCH_LEN].into_boxed_slice(),
+            config,
+        )
+        .map_err(|e| anyhow!("mapper: {e}"))?;
+        let polar = match (mode, lut) {
+            (Mode::Polar, Some(lut)) => {
+                let cfg = lut.config();
+                let len = PolarGrid::<Box<[f32]>>::required_len(cfg)
+                    .map_err(|e| anyhow!("polar grid: {e}"))?;
+                let grid = PolarGrid::new(vec![0.0f32; len].into_boxed_slice(), cfg)
+                    .map_err(|e| anyhow!("polar grid: {e}"))?;
+                Some((lut, grid))
+            }
+            (Mode::Polar, None) => return Err(anyhow!("polar mode needs a lookup table")),
+            (Mode::Exact, _) => None,
+        };
+        Ok(Self { inner, polar, mode })
+    }
+
+    /// The mode.
+    pub fn mode(&self) -> Mode {
+        self.mode
+    }
+
+    /// Computes the layers of one scan.
+    pub fn compute(&mut self, points: &StridedPoints<'_>) -> ScanStats {
+        match &mut self.polar {
+            Some((lut, grid)) => self
+                .inner
+                .compute_polar(points, lut, grid)
+                .unwrap_or_default(),
+            None => self.inner.compute_exact(points),
+        }
+    }
+
+    /// The layers of the last scan.
+    pub fn layers(&self) -> GridLayers<'_> {
+        self.inner.layers()
+    }
+
+    /// Bytes of storage this mapper holds (the shared table counted once, here).
+    pub fn footprint_bytes(&self) -> usize {
+        let mut n = LAYERS_LEN * 4 + SCRATCH_LEN * 4;
+        if let Some((lut, _)) = &self.polar {
+            let cfg = lut.config();
+            n += (gridcore::CELLS + 1 + lut.entries()) * 4;
+            n += PolarGrid::<Box<[f32]>>::required_len(cfg).unwrap_or(0) * 4;
+        }
+        n
+    }
+}
