@@ -92,3 +92,23 @@ impl Mapper {
         n
     }
 }
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    #[ignore]
+    fn lut_stats() {
+        for az in [512u32, 1024, 2048] {
+            let cfg = gridcore::PolarConfig {
+                azimuth_bins: az,
+                ..Default::default()
+            };
+            let lut = super::build_lut(cfg).unwrap();
+            println!(
+                "az {az} entries {} per cell {:.2}",
+                lut.entries(),
+                lut.entries() as f64 / gridcore::CELLS as f64
+            );
+        }
+    }
+}

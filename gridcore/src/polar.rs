@@ -249,8 +249,8 @@ impl CellScratch {
                 if j >= range_bins {
                     continue;
                 }
-                // Index into the polar planes, which hold range_bins + 1 values per azimuth.
-                let bin = (a * (range_bins + 1) + j) as u32;
+                // Range-major bin index, as the polar planes store it.
+                let bin = (j * cfg.azimuth_bins as usize + a) as u32;
                 let r_bin = ((j as f64 + 0.5) * dr) as f32;
                 self.add(bin, r_bin / r);
             }
@@ -284,6 +284,11 @@ impl CellScratch {
 
 /// Per-mapper polar accumulation state, in caller-provided `f32` storage of
 /// [`PolarGrid::required_len`] values.
+///
+/// Layout: one interleaved plane of `(count, slope)` pairs, range-major (`(range_bins + 1)` rows
+/// of `azimuth_bins` pairs; the last row holds rays that end beyond the last range bin), then
+/// the per-azimuth accumulators and factor tables. Range-major order lets the per-scan suffix
+/// pass run across all azimuths at once.
 #[derive(Debug)]
 pub struct PolarGrid<B> {
     buf: B,
@@ -291,43 +296,54 @@ pub struct PolarGrid<B> {
     range_bins: usize,
 }
 
+/// Views of a polar grid's storage.
+struct Parts<'a> {
+    /// `(count, slope)` pairs, later `(weight factor, height)`.
+    pairs: &'a mut [f32],
+    /// Per-azimuth running passing count and steepest slope.
+    passing: &'a mut [f32],
+    steepest: &'a mut [f32],
+    /// Per-azimuth and per-range weight factors.
+    g: &'a [f32],
+    h: &'a [f32],
+}
+
 impl<B: AsRef<[f32]> + AsMut<[f32]>> PolarGrid<B> {
-    /// Length of the `f32` buffer for `config`: two planes of `azimuth_bins * (range_bins + 1)`
-    /// plus the per-azimuth and per-range factor tables.
+    /// Length of the `f32` buffer for `config`: `2 * azimuth_bins * (range_bins + 1)` for the
+    /// pairs plus `3 * azimuth_bins + range_bins` for accumulators and factor tables.
     pub fn required_len(config: PolarConfig) -> Result<usize, Error> {
         config.check()?;
         let a = config.azimuth_bins as usize;
         let r = config.range_bins();
-        Ok(2 * a * (r + 1) + a + r)
+        Ok(2 * a * (r + 1) + 3 * a + r)
     }
 
     /// Wraps `buf` (at least [`PolarGrid::required_len`] values) and fills its factor tables.
     pub fn new(mut buf: B, config: PolarConfig) -> Result<Self, Error> {
         let need = Self::required_len(config)?;
-        let b = buf.as_mut();
-        let b = b.get_mut(..need).ok_or(Error::BufferTooShort)?;
+        if buf.as_mut().len() < need {
+            return Err(Error::BufferTooShort);
+        }
         let a = config.azimuth_bins as usize;
         let r = config.range_bins();
-        let plane = a * (r + 1);
-        let (_, tables) = b.split_at_mut(2 * plane);
-        let (g, h) = tables.split_at_mut(a);
+        let mut grid = Self {
+            buf,
+            config,
+            range_bins: r,
+        };
         let dtheta = core::f64::consts::TAU / a as f64;
+        let dr = f64::from(config.range_bin_m);
+        let (g, h) = grid.tables_mut();
         for (k, g) in g.iter_mut().enumerate() {
             // Centre azimuth of bin k (0 at -x, counter-clockwise).
             let theta = (k as f64 + 0.5) * dtheta - core::f64::consts::PI;
             let spread = libm::fabs(libm::cos(theta)) + libm::fabs(libm::sin(theta));
             *g = (spread / (CELL_SIZE_M * dtheta) / WEIGHT_SCALE) as f32;
         }
-        let dr = f64::from(config.range_bin_m);
         for (j, h) in h.iter_mut().enumerate() {
-            // c / r_bin * (1 / r_bin normalisation of the table weight) -> c / r_bin overall.
+            // c^2 / r_bin: the table weights carry the integral of r_bin / r over the overlap.
             *h = (CELL_SIZE_M * CELL_SIZE_M / ((j as f64 + 0.5) * dr)) as f32;
         }
-        let mut grid = Self {
-            buf,
-            config,
-            range_bins: r,
-        };
         grid.clear();
         Ok(grid)
     }
@@ -337,23 +353,40 @@ impl<B: AsRef<[f32]> + AsMut<[f32]>> PolarGrid<B> {
         self.config
     }
 
-    fn planes(&mut self) -> (&mut [f32], &mut [f32], &[f32], &[f32]) {
+    fn tables_mut(&mut self) -> (&mut [f32], &mut [f32]) {
         let a = self.config.azimuth_bins as usize;
-        let plane = a * (self.range_bins + 1);
+        let start = 2 * a * (self.range_bins + 1) + 2 * a;
         let b = self.buf.as_mut();
-        let (ending, rest) = b.split_at_mut(plane.min(b.len()));
-        let (slope, rest) = rest.split_at_mut(plane.min(rest.len()));
+        let t = b.get_mut(start..).unwrap_or(&mut []);
+        let (g, h) = t.split_at_mut(a.min(t.len()));
+        (g, h)
+    }
+
+    fn parts(&mut self) -> Parts<'_> {
+        let a = self.config.azimuth_bins as usize;
+        let n = 2 * a * (self.range_bins + 1);
+        let b = self.buf.as_mut();
+        let (pairs, rest) = b.split_at_mut(n.min(b.len()));
+        let (passing, rest) = rest.split_at_mut(a.min(rest.len()));
+        let (steepest, rest) = rest.split_at_mut(a.min(rest.len()));
         let (g, h) = rest.split_at(a.min(rest.len()));
-        (ending, slope, g, h)
+        Parts {
+            pairs,
+            passing,
+            steepest,
+            g,
+            h,
+        }
     }
 
     fn clear(&mut self) {
-        let (ending, slope, _, _) = self.planes();
-        ending.fill(0.0);
-        slope.fill(f32::NAN);
+        for p in self.parts().pairs.chunks_exact_mut(2) {
+            p[0] = 0.0;
+            p[1] = f32::NAN;
+        }
     }
 
-    /// Adds the ray to `(x, y, z)`; `x`, `y` not both zero, all finite.
+    /// Adds the ray to `(x, y, z)`, all finite.
     #[inline(always)]
     pub(crate) fn add_ray(&mut self, x: f32, y: f32, z: f32) {
         let r = libm::sqrtf(x * x + y * y);
@@ -362,42 +395,53 @@ impl<B: AsRef<[f32]> + AsMut<[f32]>> PolarGrid<B> {
             return;
         }
         let cfg = self.config;
-        let rb = self.range_bins;
-        let (a, j) = polar_bin(&cfg, rb, x, y, r);
-        let i = a * (rb + 1) + j;
-        let slope_val = z / r;
-        let (ending, slope, _, _) = self.planes();
-        if let (Some(e), Some(s)) = (ending.get_mut(i), slope.get_mut(i)) {
-            *e += 1.0;
-            *s = s.min(slope_val);
+        let (a, j) = polar_bin(&cfg, self.range_bins, x, y, r);
+        let i = 2 * (j * cfg.azimuth_bins as usize + a);
+        let slope = z / r;
+        if let Some([count, steepest]) = self.parts().pairs.get_mut(i..i + 2) {
+            *count += 1.0;
+            *steepest = steepest.min(slope);
         }
     }
 
-    /// Turns "rays ending in bin" into the per-bin weight factor (passing rays times the bin's
-    /// factors) and "steepest ray ending" into the bin's lowest passing height [m].
+    /// Turns "rays ending in bin" into the bin's weight factor (passing rays times the bin's
+    /// factors) and "steepest ray ending in bin" into the bin's lowest passing height [m]:
+    /// one suffix pass from the far range inwards, across all azimuths at once.
     pub(crate) fn finish(&mut self, height_offset: f32) {
+        let a = self.config.azimuth_bins as usize;
         let rb = self.range_bins;
         let dr = self.config.range_bin_m;
-        let (ending, slope, g, h) = self.planes();
-        for ((e_row, s_row), &g) in ending
-            .chunks_exact_mut(rb + 1)
-            .zip(slope.chunks_exact_mut(rb + 1))
-            .zip(g.iter())
-        {
-            let mut passing = e_row[rb];
-            let mut steepest = s_row[rb];
-            for j in (0..rb).rev() {
-                let here_e = e_row[j];
-                let here_s = s_row[j];
-                let r = if steepest < 0.0 {
-                    (j + 1) as f32 * dr
-                } else {
-                    j as f32 * dr
-                };
-                e_row[j] = passing * g * h.get(j).copied().unwrap_or(0.0);
-                s_row[j] = height_offset + steepest * r;
-                passing += here_e;
-                steepest = steepest.min(here_s);
+        let parts = self.parts();
+        let mut rows = parts.pairs.chunks_exact_mut(2 * a).rev();
+        // The overflow row seeds the accumulators: rays that pass every range bin.
+        if let Some(over) = rows.next() {
+            for ((p, s), o) in parts
+                .passing
+                .iter_mut()
+                .zip(parts.steepest.iter_mut())
+                .zip(over.chunks_exact(2))
+            {
+                *p = o[0];
+                *s = o[1];
+            }
+        }
+        for (row, j) in rows.zip((0..rb).rev()) {
+            let h = parts.h.get(j).copied().unwrap_or(0.0);
+            let r_in = j as f32 * dr;
+            let r_out = r_in + dr;
+            let acc = parts
+                .passing
+                .iter_mut()
+                .zip(parts.steepest.iter_mut())
+                .zip(parts.g.iter());
+            for (pair, ((passing, steepest), &g)) in row.chunks_exact_mut(2).zip(acc) {
+                let here_count = pair[0];
+                let here_slope = pair[1];
+                let r = if *steepest < 0.0 { r_out } else { r_in };
+                pair[0] = *passing * g * h;
+                pair[1] = height_offset + *steepest * r;
+                *passing += here_count;
+                *steepest = steepest.min(here_slope);
             }
         }
     }
@@ -411,7 +455,7 @@ impl<B: AsRef<[f32]> + AsMut<[f32]>> PolarGrid<B> {
         min_observed: &mut [f32],
     ) {
         let (offsets, entries) = lut.offsets_and_entries();
-        let (density, height, _, _) = self.planes();
+        let pairs = self.parts().pairs;
         let cells = observability.iter_mut().zip(min_observed.iter_mut());
         let mut start = 0usize;
         for ((obs, minh), end) in cells.zip(offsets.iter().skip(1)) {
@@ -419,9 +463,9 @@ impl<B: AsRef<[f32]> + AsMut<[f32]>> PolarGrid<B> {
             let mut acc = 0.0f32;
             let mut low = f32::NAN;
             for &p in entries.get(start..end).unwrap_or(&[]) {
-                let i = (p & ((1 << BIN_BITS) - 1)) as usize;
+                let i = 2 * (p & ((1 << BIN_BITS) - 1)) as usize;
                 let w = (p >> BIN_BITS) as f32;
-                if let (Some(&d), Some(&hgt)) = (density.get(i), height.get(i)) {
+                if let Some(&[d, hgt]) = pairs.get(i..i + 2) {
                     acc += w * d;
                     low = low.min(hgt);
                 }
