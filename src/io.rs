@@ -36,9 +36,15 @@ pub fn write_atomic(path: &Path, write: impl FnOnce(&mut dyn Write) -> Result<()
     };
     std::fs::create_dir_all(dir)
         .with_context(|| format!("{}: cannot create directory", dir.display()))?;
-    let tmp = tempfile::Builder::new()
-        .prefix(".semgrid-")
-        .suffix(".part")
+    let mut builder = tempfile::Builder::new();
+    builder.prefix(".semgrid-").suffix(".part");
+    #[cfg(unix)]
+    {
+        // Finished files get the usual rw-r--r--, not the temporary file's private 0600.
+        use std::os::unix::fs::PermissionsExt;
+        builder.permissions(std::fs::Permissions::from_mode(0o644));
+    }
+    let tmp = builder
         .tempfile_in(dir)
         .with_context(|| format!("{}: cannot write in this directory", dir.display()))?;
     let mut w = std::io::BufWriter::with_capacity(1 << 20, tmp);

@@ -3,3 +3,5 @@
 
 pub mod io;
 pub mod mapper;
+pub mod render;
+pub mod simulate;
