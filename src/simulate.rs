@@ -620,6 +620,16 @@ fn gaussian(rng: &mut ChaCha8Rng) -> f64 {
     (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
 }
 
+/// Generates scan `k` of the sequence `cfg` in memory: KITTI `.bin` bytes and `.label` bytes.
+pub fn generate_scan(cfg: &SimConfig, k: usize) -> (Vec<u8>, Vec<u8>) {
+    scan(&scene_for(cfg), cfg, k)
+}
+
+fn scene_for(cfg: &SimConfig) -> Scene {
+    let x_to = cfg.ego_speed * SCAN_PERIOD_S * cfg.scans as f64;
+    Scene::generate(cfg.seed, -MAX_RANGE - 20.0, x_to + MAX_RANGE + 20.0)
+}
+
 /// Velodyne pose of scan `k` relative to scan 0 (4 x 4).
 pub fn velodyne_pose(cfg: &SimConfig, k: usize) -> Matrix4<f64> {
     let world = |k| {
@@ -677,8 +687,7 @@ pub fn simulate(out: &Path, cfg: &SimConfig, progress: &(dyn Fn() + Sync)) -> Re
         std::fs::create_dir_all(d)
             .with_context(|| format!("{}: cannot create directory", d.display()))?;
     }
-    let x_to = cfg.ego_speed * SCAN_PERIOD_S * cfg.scans as f64;
-    let scene = Scene::generate(cfg.seed, -MAX_RANGE - 20.0, x_to + MAX_RANGE + 20.0);
+    let scene = scene_for(cfg);
     let points = (0..cfg.scans)
         .into_par_iter()
         .map(|k| -> Result<usize> {
