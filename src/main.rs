@@ -86,6 +86,15 @@ enum BenchCmd {
         #[arg(long, default_value_t = 50)]
         reps: usize,
     },
+    /// Measure the polar mode's error against exact mode on scans (the README's tolerances).
+    ///
+    /// Prints per scan: observability relative L1 error, observed-mask agreement, and the p50 /
+    /// p99 absolute error of min observed height with the share within 2 cm.
+    Accuracy {
+        /// Scans (.bin).
+        #[arg(required = true)]
+        scans: Vec<PathBuf>,
+    },
 }
 
 #[derive(Args, Clone, Copy)]
@@ -212,6 +221,9 @@ fn run(cli: Cli) -> Result<()> {
                 ms.push(t.elapsed().as_secs_f64() * 1e3);
             }
             ms.sort_by(f64::total_cmp);
+            if let Some(lut_entries) = mapper.lut_entries() {
+                println!("polar lookup table: {lut_entries} entries");
+            }
             println!("mapper storage: {} bytes", mapper.footprint_bytes());
             println!(
                 "layers mode={} points={} median_ms={:.3} min_ms={:.3} max_ms={:.3}",
@@ -223,7 +235,33 @@ fn run(cli: Cli) -> Result<()> {
             );
             Ok(())
         }
+        Cmd::Bench {
+            what: BenchCmd::Accuracy { scans },
+        } => bench_accuracy(&scans),
     }
+}
+
+fn bench_accuracy(scans: &[PathBuf]) -> Result<()> {
+    let mut exact = Mapper::new(Mode::Exact, MapperConfig::default())?;
+    let mut polar = Mapper::new(Mode::Polar, MapperConfig::default())?;
+    for scan in scans {
+        let bytes = semgrid::io::read_scan_bytes(scan)?;
+        let points = kitti_points(&bytes, scan)?;
+        exact.compute(&points);
+        polar.compute(&points);
+        let e = semgrid::accuracy::polar_error(&exact.layers(), &polar.layers());
+        println!(
+            "accuracy scan={} points={} obs_l1={:.4} mask_agreement={:.4} minh_p50_m={:.4} minh_p99_m={:.3} minh_within_2cm={:.3}",
+            scan.display(),
+            points.len(),
+            e.observability_l1,
+            e.mask_agreement,
+            e.min_height_p50,
+            e.min_height_p99,
+            e.min_height_within_2cm
+        );
+    }
+    Ok(())
 }
 
 fn kitti_points<'a>(bytes: &'a [u8], path: &Path) -> Result<StridedPoints<'a>> {

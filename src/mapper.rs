@@ -81,6 +81,11 @@ impl Mapper {
         self.inner.layers()
     }
 
+    /// Number of entries of the polar lookup table, in polar mode.
+    pub fn lut_entries(&self) -> Option<usize> {
+        self.polar.as_ref().map(|(lut, _)| lut.entries())
+    }
+
     /// Bytes of storage this mapper holds (the shared table counted once, here).
     pub fn footprint_bytes(&self) -> usize {
         let mut n = LAYERS_LEN * 4 + SCRATCH_LEN * 4;
@@ -90,25 +95,5 @@ impl Mapper {
             n += PolarGrid::<Box<[f32]>>::required_len(cfg).unwrap_or(0) * 4;
         }
         n
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    #[test]
-    #[ignore]
-    fn lut_stats() {
-        for az in [512u32, 1024, 2048] {
-            let cfg = gridcore::PolarConfig {
-                azimuth_bins: az,
-                ..Default::default()
-            };
-            let lut = super::build_lut(cfg).unwrap();
-            println!(
-                "az {az} entries {} per cell {:.2}",
-                lut.entries(),
-                lut.entries() as f64 / gridcore::CELLS as f64
-            );
-        }
     }
 }
