@@ -214,3 +214,108 @@ pub fn write_layer_pngs(
     }
     Ok(out)
 }
+
+/// Draws the grid conventions diagram (axes, indices, extents, storage order) as a PNG; the
+/// README's picture is made with `cargo run --example conventions`.
+pub fn write_conventions_png(path: &Path) -> Result<()> {
+    let (w, h) = (980, 560);
+    let mut c = Canvas::new(w, h, [250, 250, 250]);
+    let ink = [30, 30, 30];
+    let grid_c = [120, 160, 200];
+    // The grid, scaled 0.75 px per cell: 751 x 376 px at (150, 80).
+    let (gx, gy, gw, gh) = (150usize, 80usize, 751usize, 376usize);
+    for x in gx..=gx + gw {
+        c.set(x, gy, ink);
+        c.set(x, gy + gh, ink);
+    }
+    for y in gy..=gy + gh {
+        c.set(gx, y, ink);
+        c.set(gx + gw, y, ink);
+    }
+    // Faint cell lines every 50 cells.
+    for k in (50..1001).step_by(50) {
+        let x = gx + k * gw / 1001;
+        for y in (gy + 1..gy + gh).step_by(3) {
+            c.set(x, y, grid_c);
+        }
+    }
+    for k in (50..501).step_by(50) {
+        let y = gy + k * gh / 501;
+        for x in (gx + 1..gx + gw).step_by(3) {
+            c.set(x, y, grid_c);
+        }
+    }
+    // Sensor and axes: x to the right (driving direction), y up (vehicle's left).
+    let (sx, sy) = (gx + 500 * gw / 1001, gy + 250 * gh / 501);
+    let red = [200, 40, 40];
+    for d in 0..90 {
+        c.set(sx + d, sy, red);
+        c.set(sx + d, sy + 1, red);
+        c.set(sx, sy - d, red);
+        c.set(sx + 1, sy - d, red);
+    }
+    for k in 0..7 {
+        for j in 0..=k {
+            c.set(sx + 96 - k, sy - j, red);
+            c.set(sx + 96 - k, sy + j, red);
+            c.set(sx - j, sy - 96 + k, red);
+            c.set(sx + j, sy - 96 + k, red);
+        }
+    }
+    c.text(sx + 100, sy - 4, "x (forward)", red);
+    c.text(sx - 40, sy - 112, "y (left)", red);
+    c.text(sx + 8, sy + 8, "sensor: row 250, col 500", red);
+    c.text(sx + 8, sy + 20, "(0, 0) m", red);
+    // Corners and indices.
+    c.text(gx - 4, gy - 30, "row 0, col 0", ink);
+    c.text(gx - 4, gy - 18, "x = -50.05 m, y = +25.05 m", ink);
+    c.text(gx + gw - 200, gy + gh + 10, "row 500, col 1000", ink);
+    c.text(
+        gx + gw - 200,
+        gy + gh + 22,
+        "x -> +50.05 m, y -> -25.05 m",
+        ink,
+    );
+    c.text(
+        gx + gw / 2 - 150,
+        gy - 30,
+        "columns: col = floor((x + 50.05) / 0.1)",
+        ink,
+    );
+    c.text(20, gy + gh / 2 - 30, "rows:", ink);
+    c.text(20, gy + gh / 2 - 18, "row =", ink);
+    c.text(20, gy + gh / 2 - 6, "floor(", ink);
+    c.text(20, gy + gh / 2 + 6, "(25.05-y)", ink);
+    c.text(20, gy + gh / 2 + 18, "/ 0.1)", ink);
+    c.text(
+        20,
+        h - 60,
+        "501 rows x 1001 columns, 0.1 m cells; the vehicle drives to the right of the image.",
+        ink,
+    );
+    c.text(
+        20,
+        h - 44,
+        "Row-major storage: index = row * 1001 + col; one f32 plane per layer, in layer order.",
+        ink,
+    );
+    c.text(
+        20,
+        h - 28,
+        "Eigen / grid_map (column-major) users: map the same memory as the transpose.",
+        ink,
+    );
+    c.text(
+        20,
+        20,
+        "gridcore grid conventions (KITTI Velodyne frame: x forward, y left, z up)",
+        ink,
+    );
+    c.text(
+        gx + gw - 260,
+        gy + gh + 38,
+        "dotted lines: every 50 cells (5 m)",
+        grid_c,
+    );
+    c.save_png(path)
+}
