@@ -12,8 +12,9 @@
 //! crosses `(|cos theta| + |sin theta|) / c` cells per metre, so a bin contributes
 //! `count * (|cos| + |sin|) / (c * dtheta) * integral over (cell ∩ bin) of dA / r` to a cell.
 //! The integral is taken by supersampling each cell; samples are binned with the same function
-//! as scan points. Heights are the minimum over the overlapping bins of each bin's lowest
-//! passing height.
+//! as scan points. The estimate is rounded to a whole number of rays, as the exact layer counts
+//! them. Heights are the minimum over the overlapping bins of each bin's lowest passing height
+//! (NaN where the rounded count is 0).
 
 use crate::geometry::{CellIndex, CELLS, CELL_SIZE_M, X_MIN_M, Y_MAX_M};
 use crate::Error;
@@ -42,7 +43,7 @@ pub struct PolarConfig {
 impl Default for PolarConfig {
     fn default() -> Self {
         Self {
-            azimuth_bins: 2048,
+            azimuth_bins: 1024,
             range_bin_m: 0.1,
         }
     }
@@ -117,7 +118,7 @@ fn polar_bin(cfg: &PolarConfig, range_bins: usize, x: f32, y: f32, r: f32) -> (u
 ///
 /// Storage: `u32` values, `CELLS + 1` cell offsets followed by the packed entries (polar bin in
 /// the low 22 bits, quantised weight in the high 10); [`PolarLut::required_len`] gives the
-/// length (about 2.6 M values, 10.5 MB, for the default configuration).
+/// length (about 2.08 M values, 8.3 MB, for the default configuration).
 #[derive(Debug)]
 pub struct PolarLut<E> {
     buf: E,
@@ -470,8 +471,12 @@ impl<B: AsRef<[f32]> + AsMut<[f32]>> PolarGrid<B> {
                     low = low.min(hgt);
                 }
             }
-            *obs = acc;
-            *minh = low;
+            // The exact layer counts whole rays: round the estimate to one. A cell estimated at
+            // no ray has no observed height either.
+            // (acc >= 0 and far below 2^31: a signed cast is exact and cheap.)
+            let rays = (acc + 0.5) as i32 as f32;
+            *obs = rays;
+            *minh = if acc >= 0.5 { low } else { f32::NAN };
             start = end;
         }
         self.clear();

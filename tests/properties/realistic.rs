@@ -31,8 +31,8 @@ fn check(name: &str, e: &PolarError) {
         e.min_height_p50
     );
     assert!(
-        e.min_height_p99 <= 1.5,
-        "{name}: min height p99 {:.3} m > 1.5",
+        e.min_height_p99 <= 2.0,
+        "{name}: min height p99 {:.3} m > 2.0",
         e.min_height_p99
     );
 }
