@@ -224,7 +224,15 @@ fn run(cli: Cli) -> Result<()> {
             if let Some(lut_entries) = mapper.lut_entries() {
                 println!("polar lookup table: {lut_entries} entries");
             }
-            println!("mapper storage: {} bytes", mapper.footprint_bytes());
+            let f = mapper.footprint();
+            println!(
+                "mapper storage: {} bytes (layers {}, scratch {}, polar grid {}, lookup table {})",
+                f.total(),
+                f.layers,
+                f.scratch,
+                f.polar_grid,
+                f.lut
+            );
             println!(
                 "layers mode={} points={} median_ms={:.3} min_ms={:.3} max_ms={:.3}",
                 mode.name(),

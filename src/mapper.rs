@@ -86,14 +86,41 @@ impl Mapper {
         self.polar.as_ref().map(|(lut, _)| lut.entries())
     }
 
-    /// Bytes of storage this mapper holds (the shared table counted once, here).
-    pub fn footprint_bytes(&self) -> usize {
-        let mut n = LAYERS_LEN * 4 + SCRATCH_LEN * 4;
-        if let Some((lut, _)) = &self.polar {
-            let cfg = lut.config();
-            n += (gridcore::CELLS + 1 + lut.entries()) * 4;
-            n += PolarGrid::<Box<[f32]>>::required_len(cfg).unwrap_or(0) * 4;
+    /// Bytes of storage this mapper holds, by part: layers, scratch, and in polar mode the
+    /// polar grid and the (shareable) lookup table.
+    pub fn footprint(&self) -> Footprint {
+        let (polar_grid, lut) = match &self.polar {
+            Some((lut, _)) => (
+                PolarGrid::<Box<[f32]>>::required_len(lut.config()).unwrap_or(0) * 4,
+                (gridcore::CELLS + 1 + lut.entries()) * 4,
+            ),
+            None => (0, 0),
+        };
+        Footprint {
+            layers: LAYERS_LEN * 4,
+            scratch: SCRATCH_LEN * 4,
+            polar_grid,
+            lut,
         }
-        n
+    }
+}
+
+/// Storage of a mapper in bytes, by part.
+#[derive(Clone, Copy, Debug)]
+pub struct Footprint {
+    /// The five layers (`LAYERS_LEN` f32).
+    pub layers: usize,
+    /// Point counts and touched-cell list (`SCRATCH_LEN` u32).
+    pub scratch: usize,
+    /// Polar accumulation planes (polar mode).
+    pub polar_grid: usize,
+    /// Polar lookup table (polar mode; one table can serve many mappers).
+    pub lut: usize,
+}
+
+impl Footprint {
+    /// All parts together.
+    pub fn total(&self) -> usize {
+        self.layers + self.scratch + self.polar_grid + self.lut
     }
 }
