@@ -18,6 +18,9 @@ pub enum Error {
     InvalidConfig,
     /// The polar lookup table was built for another polar configuration.
     LutMismatch,
+    /// Two inputs that must have the same length do not (points and labels, ground truth and
+    /// prediction).
+    LengthMismatch,
 }
 
 impl fmt::Display for Error {
@@ -29,6 +32,7 @@ impl fmt::Display for Error {
             Error::PartialPoint => "buffer length is not a whole number of points",
             Error::InvalidConfig => "configuration value out of range",
             Error::LutMismatch => "polar lookup table built for another configuration",
+            Error::LengthMismatch => "inputs differ in length",
         })
     }
 }

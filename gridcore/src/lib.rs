@@ -30,20 +30,31 @@
 //! assert_eq!(obs.iter().sum::<f32>(), 30.0);
 //! ```
 //!
+//! Labelled scans become semantic grids through [`ClassCounts`] (per-cell class counts, with
+//! points streamed through an optional `nalgebra` isometry for multi-scan aggregation) and the
+//! weighted argmax of [`encode_cell`]; [`ConfusionMatrix`] scores predictions with per-class IoU.
+//!
 //! Minimum supported Rust version: 1.81.
 #![cfg_attr(not(test), no_std)]
 #![forbid(unsafe_code)]
 #![deny(missing_docs)]
 
+mod confusion;
+mod encode;
 mod error;
 mod exact;
 pub mod geometry;
+pub mod labels;
 mod layers;
 mod mapper;
 mod points;
 pub mod polar;
 
+pub use confusion::ConfusionMatrix;
+pub use encode::{encode_cell, ClassCounts, CountStats, Select, CLASS_COUNTS_LEN};
 pub use error::Error;
+pub use labels::{LabelMap, CLASSES, CLASS_NAMES, UNLABELED};
+pub use nalgebra;
 pub use geometry::{cell_of, CellIndex, Position, CELLS, COLS, ROWS, SENSOR_CELL};
 pub use layers::{GridLayers, Layer, ScanStats, LAYERS_LEN, LAYER_COUNT};
 pub use mapper::{GridMapper, MapperConfig, Mode, SCRATCH_LEN};

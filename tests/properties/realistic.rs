@@ -74,7 +74,12 @@ pub fn shared_kitti_scans() -> Option<Vec<PathBuf>> {
 #[test]
 fn polar_is_close_to_exact_on_real_kitti_scans() {
     let Some(scans) = shared_kitti_scans() else {
-        println!("NOTICE: ../shared/data not found; skipping the real-KITTI polar tolerance test");
+        // Straight to stderr: libtest captures only the print macros, and this must be seen.
+        use std::io::Write;
+        let _ = writeln!(
+            std::io::stderr(),
+            "NOTICE: ../shared/data not found; skipping the real-KITTI polar tolerance test"
+        );
         return;
     };
     for path in scans {

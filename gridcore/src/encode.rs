@@ -1,0 +1,196 @@
+//! Cell encoding of labelled points: per-cell class counts, and the weighted argmax that turns
+//! them into one class per cell (the sparse ground truth of a scan, or, aggregated over many
+//! scans, the dense ground truth).
+//!
+//! A cell's class is `argmax_k w_k * n[cell][k]` with the weights of [`CLASS_WEIGHTS`], ties going
+//! to the lower class id; a cell with no labelled point is [`UNLABELED`].
+
+use crate::geometry::{cell_of, CELLS};
+use crate::labels::{LabelMap, CLASSES, CLASS_WEIGHTS, UNLABELED};
+use crate::points::StridedPoints;
+use crate::Error;
+use nalgebra::{Isometry3, Point3};
+
+/// Length in `u16` elements of a [`ClassCounts`] buffer: `CELLS * CLASSES` (12.0 MB).
+pub const CLASS_COUNTS_LEN: usize = CELLS * CLASSES;
+
+/// Which labelled points to count.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Select {
+    /// Every labelled point.
+    All,
+    /// Points that are neither moving (raw 252-259) nor unlabeled: what dense ground truth
+    /// aggregates over scans.
+    Static,
+    /// Moving points only (raw 252-259): what dense ground truth takes from the current scan.
+    Moving,
+}
+
+/// What [`ClassCounts::add_points`] counted.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct CountStats {
+    /// Points selected and counted in a grid cell.
+    pub counted: usize,
+    /// Selected points that fell outside the grid after the transform.
+    pub outside_grid: usize,
+    /// Points skipped: not finite, unlabeled, or not selected.
+    pub skipped: usize,
+}
+
+/// Per-cell, per-class point counts in caller-provided storage of [`CLASS_COUNTS_LEN`] `u16`
+/// (saturating at 65535 per class and cell).
+#[derive(Debug)]
+pub struct ClassCounts<B> {
+    buf: B,
+}
+
+impl<B: AsRef<[u16]> + AsMut<[u16]>> ClassCounts<B> {
+    /// Takes the storage and clears it; fails when it holds fewer than [`CLASS_COUNTS_LEN`]
+    /// values.
+    pub fn new(mut buf: B) -> Result<Self, Error> {
+        buf.as_mut()
+            .get_mut(..CLASS_COUNTS_LEN)
+            .ok_or(Error::BufferTooShort)?
+            .fill(0);
+        Ok(Self { buf })
+    }
+
+    /// Sets every count to zero.
+    pub fn clear(&mut self) {
+        self.counts_mut().fill(0);
+    }
+
+    /// Gives back the storage.
+    pub fn into_inner(self) -> B {
+        self.buf
+    }
+
+    fn counts(&self) -> &[u16] {
+        self.buf.as_ref().get(..CLASS_COUNTS_LEN).unwrap_or(&[])
+    }
+
+    fn counts_mut(&mut self) -> &mut [u16] {
+        self.buf.as_mut().get_mut(..CLASS_COUNTS_LEN).unwrap_or(&mut [])
+    }
+
+    /// The 12 counts of cell `index`.
+    pub fn cell(&self, index: usize) -> [u16; CLASSES] {
+        let mut out = [0; CLASSES];
+        if let Some(c) = self.counts().get(index * CLASSES..index * CLASSES + CLASSES) {
+            out.copy_from_slice(c);
+        }
+        out
+    }
+
+    /// Counts the `select`ed points of one scan, `labels[i]` being point `i`'s SemanticKITTI
+    /// label word, each point moved by `transform` (into the frame of the grid) while it is
+    /// read: no point is copied. Fails with [`Error::LengthMismatch`] when there are not as many
+    /// labels as points.
+    pub fn add_points(
+        &mut self,
+        points: &StridedPoints<'_>,
+        labels: &[u32],
+        map: &LabelMap,
+        transform: Option<&Isometry3<f32>>,
+        select: Select,
+    ) -> Result<CountStats, Error> {
+        if labels.len() != points.len() {
+            return Err(Error::LengthMismatch);
+        }
+        let mut stats = CountStats::default();
+        let counts = self.counts_mut();
+        for (p, &label) in points.iter().zip(labels) {
+            let class = map.class_of(label);
+            let moving = LabelMap::is_moving(label);
+            let wanted = class != UNLABELED
+                && match select {
+                    Select::All => true,
+                    Select::Static => !moving,
+                    Select::Moving => moving,
+                };
+            if !wanted || !(p.x.is_finite() && p.y.is_finite() && p.z.is_finite()) {
+                stats.skipped += 1;
+                continue;
+            }
+            let (x, y) = match transform {
+                Some(t) => {
+                    let q = t.transform_point(&Point3::new(p.x, p.y, p.z));
+                    (q.x, q.y)
+                }
+                None => (p.x, p.y),
+            };
+            match cell_of(x, y) {
+                Some(c) => {
+                    if let Some(n) = counts.get_mut(c.linear() * CLASSES + usize::from(class)) {
+                        *n = n.saturating_add(1);
+                    }
+                    stats.counted += 1;
+                }
+                None => stats.outside_grid += 1,
+            }
+        }
+        Ok(stats)
+    }
+
+    /// Writes every cell's class into `out` (`CELLS` values); returns the number of labelled
+    /// cells.
+    pub fn encode(&self, out: &mut [u8]) -> Result<usize, Error> {
+        let out = out.get_mut(..CELLS).ok_or(Error::BufferTooShort)?;
+        let mut labelled = 0;
+        for (o, c) in out.iter_mut().zip(self.counts().chunks_exact(CLASSES)) {
+            *o = encode_cell(c);
+            labelled += usize::from(*o != UNLABELED);
+        }
+        Ok(labelled)
+    }
+
+    /// Overwrites the cells of `out` that hold any counted point with their encoded class and
+    /// leaves the others as they are (how dense ground truth superimposes the current scan's
+    /// moving points); returns the number of cells overwritten.
+    pub fn encode_over(&self, out: &mut [u8]) -> Result<usize, Error> {
+        let out = out.get_mut(..CELLS).ok_or(Error::BufferTooShort)?;
+        let mut n = 0;
+        for (o, c) in out.iter_mut().zip(self.counts().chunks_exact(CLASSES)) {
+            let class = encode_cell(c);
+            if class != UNLABELED {
+                *o = class;
+                n += 1;
+            }
+        }
+        Ok(n)
+    }
+}
+
+/// The weighted argmax of one cell's counts, ties to the lower class id, [`UNLABELED`] when all
+/// counts are zero.
+#[inline]
+pub fn encode_cell(counts: &[u16]) -> u8 {
+    let mut best = UNLABELED;
+    let mut best_score = 0u32;
+    for (k, (&n, &w)) in counts.iter().zip(CLASS_WEIGHTS.iter()).enumerate() {
+        let score = u32::from(n) * w;
+        if score > best_score {
+            best_score = score;
+            best = k as u8;
+        }
+    }
+    best
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn weighted_argmax_with_ties_to_the_lower_id() {
+        let mut c = [0u16; CLASSES];
+        assert_eq!(encode_cell(&c), UNLABELED);
+        c[4] = 5; // road: 5 * 1
+        c[1] = 1; // person: 1 * 5, tie -> lower id
+        assert_eq!(encode_cell(&c), 1);
+        c[4] = 6;
+        assert_eq!(encode_cell(&c), 4);
+        c[0] = 2; // vehicle: 10
+        assert_eq!(encode_cell(&c), 0);
+    }
+}
