@@ -92,3 +92,48 @@ pub fn write_npy_u8(path: &Path, shape: &[u64], data: &[u8]) -> Result<()> {
         Ok(())
     })
 }
+
+/// Reads an `.npy` array of `T` and checks its shape; errors name the file and what is wrong.
+fn read_npy<T: npyz::Deserialize>(path: &Path, shape: &[u64], what: &str) -> Result<Vec<T>> {
+    let bytes = std::fs::read(path).with_context(|| format!("{}: cannot read", path.display()))?;
+    let npy = npyz::NpyFile::new(&bytes[..])
+        .with_context(|| format!("{}: not an .npy file", path.display()))?;
+    if npy.shape() != shape {
+        bail!(
+            "{}: shape {:?}, expected {:?} ({what})",
+            path.display(),
+            npy.shape(),
+            shape
+        );
+    }
+    if npy.order() != npyz::Order::C {
+        bail!(
+            "{}: Fortran order; expected a C-order array",
+            path.display()
+        );
+    }
+    npy.into_vec::<T>()
+        .with_context(|| format!("{}: wrong element type, expected {what}", path.display()))
+}
+
+/// Reads a uint8 semantic grid `.npy` of shape (501, 1001).
+pub fn read_grid_u8(path: &Path) -> Result<Vec<u8>> {
+    read_npy(
+        path,
+        &[gridcore::ROWS as u64, gridcore::COLS as u64],
+        "uint8 (501, 1001) class ids",
+    )
+}
+
+/// Reads a float32 layers `.npy` of shape (5, 501, 1001).
+pub fn read_layers_f32(path: &Path) -> Result<Vec<f32>> {
+    read_npy(
+        path,
+        &[
+            gridcore::LAYER_COUNT as u64,
+            gridcore::ROWS as u64,
+            gridcore::COLS as u64,
+        ],
+        "float32 (5, 501, 1001) layers",
+    )
+}

@@ -2,7 +2,13 @@
 //! the synthetic SemanticKITTI generator; the grid computation itself lives in `gridcore`.
 
 pub mod accuracy;
+pub mod dataset;
+pub mod eval;
+pub mod groundtruth;
 pub mod io;
+pub mod kitti;
+pub mod labelconfig;
 pub mod mapper;
 pub mod render;
+pub mod report;
 pub mod simulate;

@@ -3,9 +3,8 @@
 use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand};
 use gridcore::{MapperConfig, Mode, StridedPoints, COLS, LAYER_COUNT, ROWS};
-use indicatif::{ParallelProgressIterator, ProgressBar, ProgressStyle};
-use rayon::prelude::*;
-use semgrid::mapper::{build_lut, Mapper};
+use indicatif::{ProgressBar, ProgressStyle};
+use semgrid::mapper::Mapper;
 use semgrid::simulate::{simulate, SimConfig};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -26,9 +25,9 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Cmd {
-    /// Simulate a short sequence, compute every scan's grid map and write PNGs of each layer.
+    /// Simulate a short sequence and generate its dataset: layers, sparse and dense ground truth, PNGs.
     Demo {
-        /// Output directory (the sequence goes to OUT/sim, grid maps to OUT/layers, PNGs to OUT/png).
+        /// Output directory (the sequence goes to OUT/sim, the dataset to OUT/dataset).
         #[arg(long, default_value = "demo-out")]
         out: PathBuf,
         /// Number of scans to simulate.
@@ -64,6 +63,87 @@ enum Cmd {
         png: Option<PathBuf>,
         #[command(flatten)]
         map: MapArgs,
+    },
+    /// Generate a dataset from a SemanticKITTI root: per scan the five layers, the sparse and
+    /// (with --dense) the dense semantic ground truth as .npy, a manifest, the label distribution.
+    ///
+    /// Writes OUT/sequences/SS/{layers,sparse_gt,dense_gt,png,stats}/NNNNNN.*: layers float32
+    /// (5, 501, 1001); ground truth uint8 (501, 1001), 255 = unlabeled, classes as in `semgrid
+    /// eval`. Scans already done (their stats file exists) are skipped, so a rerun resumes.
+    /// OUT/settings.json records the settings; a rerun with other settings is refused.
+    Dataset {
+        /// SemanticKITTI root (holding sequences/SS/velodyne, labels, poses.txt, calib.txt).
+        root: PathBuf,
+        /// Output root.
+        #[arg(short, long)]
+        out: PathBuf,
+        /// Sequences to process, comma-separated (default: all).
+        #[arg(long, value_delimiter = ',')]
+        sequences: Option<Vec<String>>,
+        /// Also write dense ground truth (needs poses.txt and calib.txt).
+        #[arg(long)]
+        dense: bool,
+        /// Maximum range r [m]: dense ground truth aggregates the scans within 2 r.
+        #[arg(long, default_value_t = 50.0)]
+        max_range: f64,
+        /// SemanticKITTI YAML config whose learning_map replaces the built-in label map.
+        #[arg(long)]
+        label_config: Option<PathBuf>,
+        /// Worker threads (default: all cores).
+        #[arg(long)]
+        jobs: Option<usize>,
+        /// Also write PNGs: each layer, and the ground truth beside the max detected height.
+        #[arg(long)]
+        png: bool,
+        /// Process shard K of N (e.g. 3/8): a deterministic, contiguous 1/N of all scans, for
+        /// cluster array jobs; the shards' manifests merge into OUT/manifest.json.
+        #[arg(long, value_parser = parse_shard)]
+        shard: Option<(usize, usize)>,
+        #[command(flatten)]
+        map: MapArgs,
+    },
+    /// Encode one labelled scan as its sparse ground truth: uint8 .npy (501, 1001), 255 = unlabeled.
+    Encode {
+        /// The scan (.bin).
+        scan: PathBuf,
+        /// Its labels (.label).
+        labels: PathBuf,
+        /// Output .npy file.
+        #[arg(short, long)]
+        out: PathBuf,
+        /// SemanticKITTI YAML config whose learning_map replaces the built-in label map.
+        #[arg(long)]
+        label_config: Option<PathBuf>,
+        /// Also write a PNG of it.
+        #[arg(long)]
+        png: Option<PathBuf>,
+    },
+    /// Evaluate predicted semantic grids against ground truth: per-class IoU and mIoU.
+    ///
+    /// Predictions are uint8 (501, 1001) .npy files with the same relative paths as the ground
+    /// truth under --gt. Classes: 0 vehicle, 1 person, 2 two-wheel, 3 rider, 4 road, 5 sidewalk,
+    /// 6 other-ground, 7 building, 8 object, 9 vegetation, 10 trunk, 11 terrain; 255 unlabeled
+    /// (ground-truth cells with 255 are skipped). With --observed-from, cells whose layers show
+    /// observability 0 and no detection are skipped too (Dense Eval).
+    Eval {
+        /// Directory of predictions.
+        #[arg(long)]
+        pred: PathBuf,
+        /// Directory of ground truth.
+        #[arg(long)]
+        gt: PathBuf,
+        /// Directory of the layers .npy files (same relative paths) for Dense Eval.
+        #[arg(long)]
+        observed_from: Option<PathBuf>,
+        /// Write the table as CSV here.
+        #[arg(long)]
+        csv: Option<PathBuf>,
+        /// Write the results as JSON here: {"miou", "iou": {class: ..}, "confusion": [[..]], ..}.
+        #[arg(long)]
+        json: Option<PathBuf>,
+        /// Write the confusion matrix as a PNG here.
+        #[arg(long)]
+        png: Option<PathBuf>,
     },
     /// Benchmarks that print measured figures.
     Bench {
@@ -133,11 +213,25 @@ impl From<ModeArg> for Mode {
 }
 
 fn main() {
+    restore_sigpipe();
     if let Err(e) = run(Cli::parse()) {
         eprintln!("semgrid: error: {e:#}");
         std::process::exit(1);
     }
 }
+
+/// Rust ignores SIGPIPE, so `semgrid ... | head` would panic on the closed pipe; a command-line
+/// tool should end quietly there instead, as C tools do.
+#[cfg(unix)]
+fn restore_sigpipe() {
+    // SAFETY: resetting a signal's disposition to its default before any thread starts.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+}
+
+#[cfg(not(unix))]
+fn restore_sigpipe() {}
 
 fn run(cli: Cli) -> Result<()> {
     match cli.cmd {
@@ -246,6 +340,107 @@ fn run(cli: Cli) -> Result<()> {
         Cmd::Bench {
             what: BenchCmd::Accuracy { scans },
         } => bench_accuracy(&scans),
+        Cmd::Dataset {
+            root,
+            out,
+            sequences,
+            dense,
+            max_range,
+            label_config,
+            jobs,
+            png,
+            shard,
+            map,
+        } => {
+            map.config()?;
+            dataset(&semgrid::dataset::DatasetOptions {
+                root,
+                out,
+                sequences,
+                dense,
+                mode: map.mode.into(),
+                height_offset: map.height_offset,
+                max_range,
+                label_config,
+                jobs,
+                png,
+                shard,
+            })
+        }
+        Cmd::Encode {
+            scan,
+            labels,
+            out,
+            label_config,
+            png,
+        } => {
+            let map = label_map(&label_config)?;
+            let bytes = semgrid::io::read_scan_bytes(&scan)?;
+            let n = kitti_points(&bytes, &scan)?.len();
+            let scan_l = semgrid::groundtruth::LabelledScan {
+                labels: semgrid::kitti::read_labels(&labels, n)?,
+                bytes,
+            };
+            let mut gt = semgrid::groundtruth::GtBuilder::new(map, 50.0)?;
+            let mut grid = vec![0u8; gridcore::CELLS];
+            let labelled = gt.sparse(&scan_l, &mut grid)?;
+            semgrid::io::write_npy_u8(&out, &[ROWS as u64, COLS as u64], &grid)?;
+            println!(
+                "{}: {labelled} labelled cells -> {}",
+                scan.display(),
+                out.display()
+            );
+            if let Some(p) = png {
+                semgrid::render::write_semantic_png(
+                    &p,
+                    &grid,
+                    None,
+                    &format!("sparse ground truth - {}", scan.display()),
+                )?;
+                println!("PNG: {}", p.display());
+            }
+            Ok(())
+        }
+        Cmd::Eval {
+            pred,
+            gt,
+            observed_from,
+            csv,
+            json,
+            png,
+        } => {
+            let (m, scans) = semgrid::eval::evaluate(&pred, &gt, observed_from.as_deref())?;
+            let kind = if observed_from.is_some() {
+                "Dense"
+            } else {
+                "Sparse"
+            };
+            print!("{}", semgrid::report::iou_table(&m, kind, scans));
+            if let Some(p) = csv {
+                let text = semgrid::report::iou_csv(&m);
+                semgrid::io::write_atomic(&p, |w| {
+                    Ok(std::io::Write::write_all(w, text.as_bytes())?)
+                })?;
+                println!("CSV: {}", p.display());
+            }
+            if let Some(p) = json {
+                let report = semgrid::report::IouReport::new(&m, &kind.to_lowercase(), scans);
+                let text = serde_json::to_string_pretty(&report)?;
+                semgrid::io::write_atomic(&p, |w| {
+                    Ok(std::io::Write::write_all(w, text.as_bytes())?)
+                })?;
+                println!("JSON: {}", p.display());
+            }
+            if let Some(p) = png {
+                semgrid::render::write_confusion_png(
+                    &p,
+                    &m,
+                    &format!("{kind} Eval confusion matrix, {scans} scans"),
+                )?;
+                println!("PNG: {}", p.display());
+            }
+            Ok(())
+        }
     }
 }
 
@@ -269,6 +464,67 @@ fn bench_accuracy(scans: &[PathBuf]) -> Result<()> {
             e.min_height_within_2cm
         );
     }
+    Ok(())
+}
+
+fn parse_shard(s: &str) -> Result<(usize, usize), String> {
+    let (k, n) = s.split_once('/').ok_or("expected K/N, e.g. 2/8")?;
+    let k: usize = k
+        .trim()
+        .parse()
+        .map_err(|_| format!("'{k}' is not a number"))?;
+    let n: usize = n
+        .trim()
+        .parse()
+        .map_err(|_| format!("'{n}' is not a number"))?;
+    if n == 0 || k == 0 || k > n {
+        return Err(format!("K must be in 1..=N, got {k}/{n}"));
+    }
+    Ok((k, n))
+}
+
+fn label_map(config: &Option<PathBuf>) -> Result<gridcore::LabelMap> {
+    match config {
+        Some(p) => semgrid::labelconfig::read_label_map(p),
+        None => Ok(gridcore::LabelMap::default()),
+    }
+}
+
+fn dataset(opts: &semgrid::dataset::DatasetOptions) -> Result<()> {
+    let s = semgrid::dataset::run(opts, &|n| bar(n, "scans"))?;
+    let rate = if s.seconds > 0.0 {
+        s.computed as f64 / s.seconds
+    } else {
+        0.0
+    };
+    println!(
+        "computed {} scans in {:.1} s ({:.2} scans/s), {} already done; output in {}",
+        s.computed,
+        s.seconds,
+        rate,
+        s.skipped,
+        opts.out.display()
+    );
+    let (sparse, dense, n) = semgrid::dataset::label_distribution(&s.merged);
+    if n > 0 {
+        print!(
+            "{}",
+            semgrid::report::label_distribution_table(&sparse, dense.as_ref(), n)
+        );
+    }
+    let agg: Vec<usize> = s
+        .merged
+        .scans
+        .iter()
+        .filter_map(|r| r.aggregated_scans)
+        .collect();
+    if let (Some(lo), Some(hi)) = (agg.iter().min(), agg.iter().max()) {
+        println!(
+            "dense ground truth aggregated {lo} to {hi} scans per frame (mean {:.1})",
+            agg.iter().sum::<usize>() as f64 / agg.len() as f64
+        );
+    }
+    println!("manifest: {}", opts.out.join("manifest.json").display());
     Ok(())
 }
 
@@ -300,8 +556,7 @@ fn demo(out: &Path, scans: usize, seed: u64, map: MapArgs) -> Result<()> {
     if scans == 0 {
         bail!("--scans must be at least 1");
     }
-    let mode: Mode = map.mode.into();
-    let config = map.config()?;
+    map.config()?;
     let sim_root = out.join("sim");
     let pb = bar(scans as u64, "simulating");
     let cfg = SimConfig {
@@ -316,53 +571,35 @@ fn demo(out: &Path, scans: usize, seed: u64, map: MapArgs) -> Result<()> {
         scans,
         sim.sequence_dir.display()
     );
-
-    let lut = match mode {
-        Mode::Polar => Some(build_lut(gridcore::PolarConfig::default())?),
-        Mode::Exact => None,
-    };
-    let layers_dir = out.join("layers");
-    let png_dir = out.join("png");
-    let pb = bar(scans as u64, "grid maps");
-    let t = Instant::now();
-    (0..scans)
-        .into_par_iter()
-        .progress_with(pb.clone())
-        .map_init(
-            || Mapper::with_lut(mode, config, lut.clone()),
-            |mapper, k| -> Result<()> {
-                let mapper = mapper.as_mut().map_err(|e| anyhow::anyhow!("{e:#}"))?;
-                let scan = sim
-                    .sequence_dir
-                    .join("velodyne")
-                    .join(format!("{k:06}.bin"));
-                let bytes = semgrid::io::read_scan_bytes(&scan)?;
-                mapper.compute(&kitti_points(&bytes, &scan)?);
-                write_layers(&layers_dir.join(format!("{k:06}.npy")), mapper)?;
-                let sub = format!("- scan {k:06} ({})", mode.name());
-                semgrid::render::write_layer_pngs(
-                    &png_dir,
-                    &format!("{k:06}"),
-                    &mapper.layers(),
-                    map.height_offset,
-                    &sub,
-                )?;
-                Ok(())
-            },
-        )
-        .collect::<Result<Vec<()>>>()?;
-    pb.finish_and_clear();
+    let data = out.join("dataset");
+    dataset(&semgrid::dataset::DatasetOptions {
+        root: sim_root,
+        out: data.clone(),
+        sequences: None,
+        dense: true,
+        mode: map.mode.into(),
+        height_offset: map.height_offset,
+        max_range: 50.0,
+        label_config: None,
+        jobs: None,
+        png: true,
+        shard: None,
+    })?;
+    let png = data.join("sequences/00/png");
     println!(
-        "computed {} grid maps ({} mode) in {:.2} s: float32 (5, 501, 1001) .npy in {}",
-        scans,
-        mode.name(),
-        t.elapsed().as_secs_f64(),
-        layers_dir.display()
+        "grid maps: {} (float32 (5, 501, 1001) .npy)",
+        data.join("sequences/00/layers").display()
     );
     println!(
-        "PNGs of each layer in {} (e.g. {})",
-        png_dir.display(),
-        png_dir.join("000000_observability.png").display()
+        "ground truth: {} and {} (uint8 (501, 1001) .npy)",
+        data.join("sequences/00/sparse_gt").display(),
+        data.join("sequences/00/dense_gt").display()
+    );
+    println!(
+        "PNGs: {} (e.g. {} and {})",
+        png.display(),
+        png.join("000000_observability.png").display(),
+        png.join("000000_dense_gt.png").display()
     );
     Ok(())
 }

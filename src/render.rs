@@ -319,3 +319,170 @@ pub fn write_conventions_png(path: &Path) -> Result<()> {
     );
     c.save_png(path)
 }
+
+/// Colour of each class (SemanticKITTI's colours, RGB, of the class's main SemanticKITTI class).
+pub const CLASS_COLOURS: [[u8; 3]; gridcore::CLASSES] = [
+    [100, 150, 245], // vehicle (car)
+    [255, 30, 30],   // person
+    [100, 230, 245], // two-wheel (bicycle)
+    [255, 40, 200],  // rider (bicyclist)
+    [255, 0, 255],   // road
+    [75, 0, 75],     // sidewalk
+    [175, 0, 75],    // other-ground
+    [255, 200, 0],   // building
+    [255, 120, 50],  // object (fence)
+    [0, 175, 0],     // vegetation
+    [135, 60, 0],    // trunk
+    [150, 240, 80],  // terrain
+];
+/// Colour of unlabeled cells.
+pub const UNLABELED_COLOUR: [u8; 3] = [0, 0, 0];
+
+/// Colour of a class id (unlabeled and unknown ids: black).
+pub fn class_colour(c: u8) -> [u8; 3] {
+    CLASS_COLOURS
+        .get(usize::from(c))
+        .copied()
+        .unwrap_or(UNLABELED_COLOUR)
+}
+
+/// Writes a semantic grid (`ROWS x COLS` class ids) as a PNG with a legend, and, when given,
+/// an input layer beside it (same orientation) with its colour bar range in the legend panel.
+pub fn write_semantic_png(
+    path: &Path,
+    classes: &[u8],
+    beside: Option<(Layer, &[f32], f32)>,
+    title: &str,
+) -> Result<()> {
+    let extra = if beside.is_some() { COLS + 8 } else { 0 };
+    let mut c = Canvas::new(COLS + extra + PANEL_W, ROWS + TITLE_H, [0, 0, 0]);
+    for row in 0..ROWS {
+        for col in 0..COLS {
+            let k = classes
+                .get(row * COLS + col)
+                .copied()
+                .unwrap_or(gridcore::UNLABELED);
+            c.set(col, row + TITLE_H, class_colour(k));
+        }
+    }
+    c.text(8, 10, title, WHITE);
+    if let Some((layer, plane, offset)) = beside {
+        let scale = Scale::for_layer(layer, plane, offset);
+        for row in 0..ROWS {
+            for col in 0..COLS {
+                let v = plane.get(row * COLS + col).copied().unwrap_or(f32::NAN);
+                let colour = if v.is_nan() || (matches!(layer, Layer::Observability) && v <= 0.0) {
+                    NO_DATA
+                } else {
+                    viridis(scale.t(v))
+                };
+                c.set(COLS + 8 + col, row + TITLE_H, colour);
+            }
+        }
+        let lo = label(scale.value_at(0.0));
+        let hi = label(scale.value_at(1.0));
+        c.text(
+            COLS + 16,
+            10,
+            &format!(
+                "{} [{}]: {lo} .. {hi}",
+                layer.name().replace('_', " "),
+                layer.unit()
+            ),
+            WHITE,
+        );
+    }
+    let x = COLS + extra + 10;
+    for (k, name) in gridcore::CLASS_NAMES.iter().enumerate() {
+        let y = TITLE_H + 20 + k * 22;
+        for dy in 0..12 {
+            for dx in 0..18 {
+                c.set(x + dx, y + dy, CLASS_COLOURS[k]);
+            }
+        }
+        c.text(x + 24, y + 2, name, WHITE);
+    }
+    let y = TITLE_H + 20 + gridcore::CLASSES * 22;
+    for dy in 0..12 {
+        for dx in 0..18 {
+            let edge = dy == 0 || dy == 11 || dx == 0 || dx == 17;
+            c.set(
+                x + dx,
+                y + dy,
+                if edge {
+                    [120, 120, 120]
+                } else {
+                    UNLABELED_COLOUR
+                },
+            );
+        }
+    }
+    c.text(x + 24, y + 2, "unlabeled", WHITE);
+    c.save_png(path)
+}
+
+/// Writes a confusion matrix (rows: ground truth, columns: prediction) as a PNG heat map,
+/// each row normalised by its ground-truth total, with class names and per-row percentages.
+pub fn write_confusion_png(path: &Path, m: &gridcore::ConfusionMatrix, title: &str) -> Result<()> {
+    let n = gridcore::CLASSES;
+    let (cell, left, top) = (44usize, 120usize, 60usize);
+    let (w, h) = (left + n * cell + 20, top + n * cell + 110);
+    let mut c = Canvas::new(w, h, [250, 250, 250]);
+    let ink = [20, 20, 20];
+    c.text(8, 10, title, ink);
+    c.text(left, top - 34, "prediction ->", ink);
+    for g in 0..n {
+        let row_total: u64 = m.counts[g].iter().sum::<u64>() + m.unpredicted[g];
+        c.text(
+            8,
+            top + g * cell + cell / 2 - 4,
+            gridcore::CLASS_NAMES[g],
+            ink,
+        );
+        for p in 0..n {
+            let f = if row_total > 0 {
+                m.counts[g][p] as f32 / row_total as f32
+            } else {
+                0.0
+            };
+            let colour = if row_total > 0 {
+                viridis(f)
+            } else {
+                [200, 200, 200]
+            };
+            for dy in 1..cell {
+                for dx in 1..cell {
+                    c.set(left + p * cell + dx, top + g * cell + dy, colour);
+                }
+            }
+            if row_total > 0 && f >= 0.005 {
+                let txt = format!("{:.0}", f * 100.0);
+                let fg = if f > 0.6 { ink } else { WHITE };
+                c.text(
+                    left + p * cell + cell / 2 - 4 * txt.len(),
+                    top + g * cell + cell / 2 - 4,
+                    &txt,
+                    fg,
+                );
+            }
+        }
+    }
+    // Column labels: the first four letters of each class, under the matrix.
+    for p in 0..n {
+        let name: String = gridcore::CLASS_NAMES[p].chars().take(5).collect();
+        c.text(left + p * cell + 2, top + n * cell + 8, &name, ink);
+    }
+    c.text(
+        8,
+        top + n * cell + 40,
+        "rows: ground truth; cells: % of the row's labelled cells",
+        ink,
+    );
+    c.text(
+        8,
+        top + n * cell + 56,
+        "grey row: class absent from the ground truth",
+        ink,
+    );
+    c.save_png(path)
+}

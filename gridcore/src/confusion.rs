@@ -39,7 +39,12 @@ impl ConfusionMatrix {
 
     /// Adds one grid pair, skipping the cells the scan did not observe: observability 0 and no
     /// detection (Dense Eval).
-    pub fn add_observed(&mut self, gt: &[u8], pred: &[u8], layers: &GridLayers<'_>) -> Result<(), Error> {
+    pub fn add_observed(
+        &mut self,
+        gt: &[u8],
+        pred: &[u8],
+        layers: &GridLayers<'_>,
+    ) -> Result<(), Error> {
         let obs = layers.layer(Layer::Observability);
         let det = layers.layer(Layer::MinDetectedHeight);
         if obs.len() != CELLS || det.len() != CELLS {
@@ -48,7 +53,12 @@ impl ConfusionMatrix {
         self.add_where(gt, pred, |i| obs[i] > 0.0 || !det[i].is_nan())
     }
 
-    fn add_where(&mut self, gt: &[u8], pred: &[u8], keep: impl Fn(usize) -> bool) -> Result<(), Error> {
+    fn add_where(
+        &mut self,
+        gt: &[u8],
+        pred: &[u8],
+        keep: impl Fn(usize) -> bool,
+    ) -> Result<(), Error> {
         if gt.len() != pred.len() {
             return Err(Error::LengthMismatch);
         }
@@ -81,8 +91,15 @@ impl ConfusionMatrix {
             return (0, 0, 0);
         }
         let tp = self.counts[k][k];
-        let fp = (0..CLASSES).filter(|&g| g != k).map(|g| self.counts[g][k]).sum();
-        let fn_ = (0..CLASSES).filter(|&p| p != k).map(|p| self.counts[k][p]).sum::<u64>() + self.unpredicted[k];
+        let fp = (0..CLASSES)
+            .filter(|&g| g != k)
+            .map(|g| self.counts[g][k])
+            .sum();
+        let fn_ = (0..CLASSES)
+            .filter(|&p| p != k)
+            .map(|p| self.counts[k][p])
+            .sum::<u64>()
+            + self.unpredicted[k];
         (tp, fp, fn_)
     }
 

@@ -70,13 +70,19 @@ impl<B: AsRef<[u16]> + AsMut<[u16]>> ClassCounts<B> {
     }
 
     fn counts_mut(&mut self) -> &mut [u16] {
-        self.buf.as_mut().get_mut(..CLASS_COUNTS_LEN).unwrap_or(&mut [])
+        self.buf
+            .as_mut()
+            .get_mut(..CLASS_COUNTS_LEN)
+            .unwrap_or(&mut [])
     }
 
     /// The 12 counts of cell `index`.
     pub fn cell(&self, index: usize) -> [u16; CLASSES] {
         let mut out = [0; CLASSES];
-        if let Some(c) = self.counts().get(index * CLASSES..index * CLASSES + CLASSES) {
+        if let Some(c) = self
+            .counts()
+            .get(index * CLASSES..index * CLASSES + CLASSES)
+        {
             out.copy_from_slice(c);
         }
         out
@@ -108,7 +114,7 @@ impl<B: AsRef<[u16]> + AsMut<[u16]>> ClassCounts<B> {
                     Select::Static => !moving,
                     Select::Moving => moving,
                 };
-            if !wanted || !(p.x.is_finite() && p.y.is_finite() && p.z.is_finite()) {
+            if !(wanted && p.x.is_finite() && p.y.is_finite() && p.z.is_finite()) {
                 stats.skipped += 1;
                 continue;
             }

@@ -142,8 +142,12 @@ impl LabelMap {
     pub fn from_learning_map(pairs: &[(u16, u8)]) -> Result<Self, Error> {
         let mut class = [UNLABELED; RAW_LABELS];
         for &(raw, train) in pairs {
-            let slot = class.get_mut(usize::from(raw)).ok_or(Error::InvalidConfig)?;
-            *slot = *TRAINING_TO_CLASS.get(usize::from(train)).ok_or(Error::InvalidConfig)?;
+            let slot = class
+                .get_mut(usize::from(raw))
+                .ok_or(Error::InvalidConfig)?;
+            *slot = *TRAINING_TO_CLASS
+                .get(usize::from(train))
+                .ok_or(Error::InvalidConfig)?;
         }
         Ok(Self { class })
     }
@@ -155,7 +159,9 @@ impl LabelMap {
             if usize::from(c) >= CLASSES && c != UNLABELED {
                 return Err(Error::InvalidConfig);
             }
-            *class.get_mut(usize::from(raw)).ok_or(Error::InvalidConfig)? = c;
+            *class
+                .get_mut(usize::from(raw))
+                .ok_or(Error::InvalidConfig)? = c;
         }
         Ok(Self { class })
     }
@@ -202,8 +208,18 @@ mod tests {
                 assert_eq!(m.class_of(u32::from(raw) | 7 << 16), class, "raw {raw}");
             }
         }
-        assert!(LabelMap::is_moving(252 | 3 << 16) && !LabelMap::is_moving(10) && !LabelMap::is_moving(260));
-        assert_eq!(LabelMap::from_learning_map(&[(260, 1)]), Err(Error::InvalidConfig));
-        assert_eq!(LabelMap::from_learning_map(&[(10, 20)]), Err(Error::InvalidConfig));
+        assert!(
+            LabelMap::is_moving(252 | 3 << 16)
+                && !LabelMap::is_moving(10)
+                && !LabelMap::is_moving(260)
+        );
+        assert_eq!(
+            LabelMap::from_learning_map(&[(260, 1)]),
+            Err(Error::InvalidConfig)
+        );
+        assert_eq!(
+            LabelMap::from_learning_map(&[(10, 20)]),
+            Err(Error::InvalidConfig)
+        );
     }
 }

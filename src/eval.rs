@@ -1,0 +1,88 @@
+//! Evaluation of predicted semantic grids against ground truth: the confusion matrix summed
+//! over all scans, per-class IoU and mIoU (Sparse Eval; Dense Eval when the layers say what each
+//! scan observed).
+
+use crate::io::{read_grid_u8, read_layers_f32};
+use anyhow::{bail, Context, Result};
+use gridcore::{ConfusionMatrix, GridLayers};
+use rayon::prelude::*;
+use std::path::{Path, PathBuf};
+
+/// The `.npy` files under `dir`, as paths relative to it, sorted.
+pub fn npy_files(dir: &Path) -> Result<Vec<PathBuf>> {
+    fn walk(base: &Path, dir: &Path, out: &mut Vec<PathBuf>) -> Result<()> {
+        for e in
+            std::fs::read_dir(dir).with_context(|| format!("{}: cannot list", dir.display()))?
+        {
+            let path = e
+                .with_context(|| format!("{}: cannot list", dir.display()))?
+                .path();
+            if path.is_dir() {
+                walk(base, &path, out)?;
+            } else if path.extension().is_some_and(|x| x == "npy") {
+                out.push(path.strip_prefix(base).unwrap_or(&path).to_path_buf());
+            }
+        }
+        Ok(())
+    }
+    let mut out = Vec::new();
+    walk(dir, dir, &mut out)?;
+    out.sort();
+    Ok(out)
+}
+
+/// Evaluates every ground-truth file under `gt` against the file of the same relative path
+/// under `pred`; with `observed_from`, skips cells each scan did not observe (layers file of
+/// the same relative path). Returns the matrix and the number of scans.
+pub fn evaluate(
+    pred: &Path,
+    gt: &Path,
+    observed_from: Option<&Path>,
+) -> Result<(ConfusionMatrix, usize)> {
+    let files = npy_files(gt)?;
+    if files.is_empty() {
+        bail!("{}: no ground-truth .npy files", gt.display());
+    }
+    let missing: Vec<String> = files
+        .iter()
+        .filter(|f| !pred.join(f).exists())
+        .map(|f| pred.join(f).display().to_string())
+        .collect();
+    if !missing.is_empty() {
+        let more = if missing.len() > 3 {
+            format!(" and {} more", missing.len() - 3)
+        } else {
+            String::new()
+        };
+        bail!(
+            "{} predictions missing: {}{more}",
+            missing.len(),
+            missing[..missing.len().min(3)].join(", ")
+        );
+    }
+    let matrices: Vec<ConfusionMatrix> = files
+        .par_iter()
+        .map(|f| -> Result<ConfusionMatrix> {
+            let g = read_grid_u8(&gt.join(f))?;
+            let p = read_grid_u8(&pred.join(f))?;
+            let mut m = ConfusionMatrix::new();
+            match observed_from {
+                Some(dir) => {
+                    let lp = dir.join(f);
+                    let l = read_layers_f32(&lp)?;
+                    let layers = GridLayers::new(&l)
+                        .map_err(|e| anyhow::anyhow!("{}: {e}", lp.display()))?;
+                    m.add_observed(&g, &p, &layers)
+                }
+                None => m.add(&g, &p),
+            }
+            .map_err(|e| anyhow::anyhow!("{}: {e}", f.display()))?;
+            Ok(m)
+        })
+        .collect::<Result<_>>()?;
+    let mut total = ConfusionMatrix::new();
+    for m in &matrices {
+        total.merge(m);
+    }
+    Ok((total, files.len()))
+}
