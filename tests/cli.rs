@@ -266,11 +266,358 @@ fn demo_writes_layers_and_pngs() {
     let out = t.path().join("demo");
     let msg = ok(&["demo", "--out", s(&out), "--scans", "2", "--mode", "polar"]);
     assert!(msg.contains("png"), "{msg}");
+    let seq = out.join("dataset/sequences/00");
     for k in ["000000", "000001"] {
-        let (shape, _) = read_npy_f32(&out.join(format!("layers/{k}.npy")));
+        let (shape, _) = read_npy_f32(&seq.join(format!("layers/{k}.npy")));
         assert_eq!(shape, vec![5, 501, 1001]);
-        assert!(out
-            .join(format!("png/{k}_min_observed_height.png"))
-            .exists());
+        for png in ["min_observed_height", "sparse_gt", "dense_gt"] {
+            assert!(
+                seq.join(format!("png/{k}_{png}.png")).exists(),
+                "{k}_{png}.png"
+            );
+        }
     }
+}
+
+fn read_grid(path: &Path) -> Vec<u8> {
+    let bytes = std::fs::read(path).unwrap();
+    let npy = npyz::NpyFile::new(&bytes[..]).unwrap();
+    assert_eq!(npy.shape(), &[501, 1001]);
+    npy.into_vec::<u8>().unwrap()
+}
+
+fn write_grid(path: &Path, grid: &[u8]) {
+    std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+    semgrid::io::write_npy_u8(path, &[501, 1001], grid).unwrap();
+}
+
+/// A simulated root and its dataset (layers, sparse and dense ground truth), made once.
+fn dataset_fixture() -> &'static (tempfile::TempDir, PathBuf, PathBuf) {
+    static F: std::sync::OnceLock<(tempfile::TempDir, PathBuf, PathBuf)> =
+        std::sync::OnceLock::new();
+    F.get_or_init(|| {
+        let t = tempfile::tempdir().unwrap();
+        let root = t.path().join("root");
+        simulate(&root, 6, 21);
+        let out = t.path().join("data");
+        let msg = ok(&["dataset", s(&root), "-o", s(&out), "--dense", "--jobs", "2"]);
+        assert!(msg.contains("Label distribution over 6 scans"), "{msg}");
+        assert!(msg.contains("aggregated 6 to 6 scans"), "{msg}");
+        (t, root, out)
+    })
+}
+
+#[test]
+fn dataset_writes_every_output_and_a_manifest() {
+    let (_, _, out) = dataset_fixture();
+    let seq = out.join("sequences/00");
+    for k in 0..6 {
+        let (shape, _) = read_npy_f32(&seq.join(format!("layers/{k:06}.npy")));
+        assert_eq!(shape, vec![5, 501, 1001]);
+        let sparse = read_grid(&seq.join(format!("sparse_gt/{k:06}.npy")));
+        let dense = read_grid(&seq.join(format!("dense_gt/{k:06}.npy")));
+        let labelled = |g: &[u8]| g.iter().filter(|&&c| c != 255).count();
+        assert!(labelled(&dense) > labelled(&sparse));
+        assert!(sparse.iter().chain(&dense).all(|&c| c < 12 || c == 255));
+    }
+    let manifest: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("manifest.json")).unwrap()).unwrap();
+    assert_eq!(manifest["scans"].as_array().unwrap().len(), 6);
+    assert_eq!(manifest["settings"]["dense"], true);
+    assert_eq!(manifest["scans"][0]["aggregated_scans"], 6);
+}
+
+#[test]
+fn eval_of_ground_truth_against_itself_and_a_shifted_copy() {
+    let (t, _, out) = dataset_fixture();
+    let gt = out.join("sequences/00/sparse_gt");
+    let json = t.path().join("self.json");
+    let msg = ok(&["eval", "--pred", s(&gt), "--gt", s(&gt), "--json", s(&json)]);
+    assert!(msg.contains("Sparse Eval: 6 scans"), "{msg}");
+    let r: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    assert_eq!(r["miou"], 1.0);
+    for (name, v) in r["iou"].as_object().unwrap() {
+        assert!(v.is_null() || v == 1.0, "{name}: {v}");
+    }
+
+    // Predictions shifted one column to the right (x + 0.1 m); the expected IoUs come from a
+    // confusion matrix counted here.
+    let pred = t.path().join("shifted");
+    let mut conf = [[0u64; 12]; 12];
+    let mut missed = [0u64; 12];
+    for k in 0..6 {
+        let g = read_grid(&gt.join(format!("{k:06}.npy")));
+        let mut p = vec![255u8; g.len()];
+        for r in 0..501 {
+            for c in 1..1001 {
+                p[r * 1001 + c] = g[r * 1001 + c - 1];
+            }
+        }
+        for (&a, &b) in g.iter().zip(&p) {
+            if a != 255 {
+                if b < 12 {
+                    conf[a as usize][b as usize] += 1;
+                } else {
+                    missed[a as usize] += 1;
+                }
+            }
+        }
+        write_grid(&pred.join(format!("{k:06}.npy")), &p);
+    }
+    let json = t.path().join("shifted.json");
+    let csv = t.path().join("shifted.csv");
+    let png = t.path().join("confusion.png");
+    ok(&[
+        "eval",
+        "--pred",
+        s(&pred),
+        "--gt",
+        s(&gt),
+        "--json",
+        s(&json),
+        "--csv",
+        s(&csv),
+        "--png",
+        s(&png),
+    ]);
+    let r: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    let mut ious = Vec::new();
+    for k in 0..12 {
+        let tp = conf[k][k];
+        let fp: u64 = (0..12).filter(|&g| g != k).map(|g| conf[g][k]).sum();
+        let fn_: u64 = (0..12).filter(|&q| q != k).map(|q| conf[k][q]).sum::<u64>() + missed[k];
+        let name = gridcore::CLASS_NAMES[k];
+        if tp + fp + fn_ == 0 {
+            assert!(r["iou"][name].is_null());
+        } else {
+            let want = tp as f64 / (tp + fp + fn_) as f64;
+            assert!(
+                (r["iou"][name].as_f64().unwrap() - want).abs() < 1e-12,
+                "{name}"
+            );
+            ious.push(want);
+        }
+        assert_eq!(
+            r["confusion"][k]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|v| v.as_u64().unwrap())
+                .collect::<Vec<_>>(),
+            conf[k].to_vec()
+        );
+    }
+    let miou = ious.iter().sum::<f64>() / ious.len() as f64;
+    assert!(miou < 0.95, "a shifted copy scores lower: {miou}");
+    assert!((r["miou"].as_f64().unwrap() - miou).abs() < 1e-12);
+    let csv = std::fs::read_to_string(&csv).unwrap();
+    assert!(csv.starts_with("class,iou,tp,fp,fn\nvehicle,"), "{csv}");
+    assert!(image::open(&png).is_ok());
+
+    // Dense Eval skips unobserved cells: never more cells than Sparse Eval on the same grids.
+    let dense = out.join("sequences/00/dense_gt");
+    let layers = out.join("sequences/00/layers");
+    let all = ok(&["eval", "--pred", s(&dense), "--gt", s(&dense)]);
+    let observed = ok(&[
+        "eval",
+        "--pred",
+        s(&dense),
+        "--gt",
+        s(&dense),
+        "--observed-from",
+        s(&layers),
+    ]);
+    let cells = |m: &str| -> u64 {
+        m.split(" labelled cells")
+            .next()
+            .unwrap()
+            .rsplit(' ')
+            .next()
+            .unwrap()
+            .parse()
+            .unwrap()
+    };
+    assert!(observed.contains("Dense Eval"));
+    assert!(cells(&observed) < cells(&all), "{observed}\n{all}");
+
+    // Missing predictions and wrong shapes are named.
+    let err = fails(&[
+        "eval",
+        "--pred",
+        s(&t.path().join("nowhere")),
+        "--gt",
+        s(&gt),
+    ]);
+    assert!(
+        err.contains("6 predictions missing") && err.contains("000000.npy"),
+        "{err}"
+    );
+    let bad = t.path().join("bad");
+    std::fs::create_dir_all(&bad).unwrap();
+    for k in 0..6 {
+        semgrid::io::write_npy_u8(
+            &bad.join(format!("{k:06}.npy")),
+            &[501, 1000],
+            &vec![0u8; 501 * 1000],
+        )
+        .unwrap();
+    }
+    let err = fails(&["eval", "--pred", s(&bad), "--gt", s(&gt)]);
+    assert!(
+        err.contains("shape [501, 1000], expected [501, 1001]"),
+        "{err}"
+    );
+}
+
+#[test]
+fn shards_merge_into_the_same_dataset_and_reruns_resume() {
+    let (t, root, full) = dataset_fixture();
+    let out = t.path().join("sharded");
+    let a = ok(&[
+        "dataset",
+        s(root),
+        "-o",
+        s(&out),
+        "--dense",
+        "--shard",
+        "1/2",
+    ]);
+    assert!(a.contains("computed 3 scans"), "{a}");
+    let b = ok(&[
+        "dataset",
+        s(root),
+        "-o",
+        s(&out),
+        "--dense",
+        "--shard",
+        "2/2",
+    ]);
+    assert!(
+        b.contains("computed 3 scans") && b.contains("over 6 scans"),
+        "{b}"
+    );
+    for k in 0..6 {
+        for what in ["sparse_gt", "dense_gt"] {
+            let f = format!("sequences/00/{what}/{k:06}.npy");
+            assert_eq!(
+                std::fs::read(out.join(&f)).unwrap(),
+                std::fs::read(full.join(&f)).unwrap(),
+                "{f}"
+            );
+        }
+    }
+    let m: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("manifest.json")).unwrap()).unwrap();
+    assert_eq!(m["scans"].as_array().unwrap().len(), 6);
+
+    // A scan whose stats file is gone (a killed run) is redone, and only that one.
+    std::fs::remove_file(out.join("sequences/00/stats/000004.json")).unwrap();
+    let c = ok(&[
+        "dataset",
+        s(root),
+        "-o",
+        s(&out),
+        "--dense",
+        "--shard",
+        "2/2",
+    ]);
+    assert!(
+        c.contains("computed 1 scans") && c.contains("2 already done"),
+        "{c}"
+    );
+    // Other settings into the same output are refused.
+    let err = fails(&[
+        "dataset",
+        s(root),
+        "-o",
+        s(&out),
+        "--dense",
+        "--max-range",
+        "20",
+    ]);
+    assert!(
+        err.contains("settings.json") && err.contains("other settings"),
+        "{err}"
+    );
+}
+
+#[test]
+fn dataset_input_errors_name_the_file_and_the_problem() {
+    let t = tempfile::tempdir().unwrap();
+    let seq = simulate(&t.path().join("r"), 2, 8);
+    let root = t.path().join("r");
+    let run = |name: &str| {
+        fails(&[
+            "dataset",
+            s(&root),
+            "-o",
+            s(&t.path().join(name)),
+            "--dense",
+        ])
+    };
+
+    let label = seq.join("labels/000001.label");
+    let good = std::fs::read(&label).unwrap();
+    std::fs::write(&label, &good[..good.len() - 8]).unwrap();
+    let err = run("o1");
+    assert!(
+        err.contains("000001.label")
+            && err.contains(&format!(
+                "{} labels, but the scan has {} points",
+                good.len() / 4 - 2,
+                good.len() / 4
+            )),
+        "{err}"
+    );
+    std::fs::write(&label, &good).unwrap();
+
+    let poses = seq.join("poses.txt");
+    let good = std::fs::read_to_string(&poses).unwrap();
+    std::fs::write(&poses, good.lines().next().unwrap()).unwrap();
+    let err = run("o2");
+    assert!(
+        err.contains("poses.txt") && err.contains("1 poses, but scans go up to index 1"),
+        "{err}"
+    );
+    std::fs::write(&poses, good.replacen("e+00", "e+0x", 1)).unwrap();
+    let err = run("o3");
+    assert!(
+        err.contains("poses.txt: line 1: value") && err.contains("not a finite number"),
+        "{err}"
+    );
+    std::fs::write(&poses, &good).unwrap();
+
+    let calib = seq.join("calib.txt");
+    let good = std::fs::read_to_string(&calib).unwrap();
+    std::fs::write(
+        &calib,
+        good.lines()
+            .filter(|l| !l.starts_with("Tr:"))
+            .collect::<Vec<_>>()
+            .join("\n"),
+    )
+    .unwrap();
+    let err = run("o4");
+    assert!(
+        err.contains("calib.txt") && err.contains("no 'Tr:' line"),
+        "{err}"
+    );
+    std::fs::write(&calib, &good).unwrap();
+
+    let scan = seq.join("velodyne/000000.bin");
+    let labels = seq.join("labels/000000.label");
+    let out = t.path().join("enc.npy");
+    ok(&["encode", s(&scan), s(&labels), "-o", s(&out)]);
+    assert_eq!(read_grid(&out), read_grid(&out));
+    let err = fails(&[
+        "encode",
+        s(&scan),
+        s(&seq.join("labels/missing.label")),
+        "-o",
+        s(&out),
+    ]);
+    assert!(
+        err.contains("missing.label") && err.contains("cannot read"),
+        "{err}"
+    );
 }
