@@ -9,6 +9,7 @@
 //! - min observed height within 2e-6 m (one f32 rounding of a height up to ~10 m) of the
 //!   reference minimum, over the same strict / loose ray sets.
 
+mod encoding;
 mod realistic;
 mod reference;
 mod strategies;
