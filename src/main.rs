@@ -166,6 +166,25 @@ enum BenchCmd {
         #[arg(long, default_value_t = 50)]
         reps: usize,
     },
+    /// Time the dense ground truth of one frame: single thread, the aggregated scans already in
+    /// memory. Simulates a sequence long enough for the frame to aggregate --scans scans.
+    ///
+    /// Prints as its last line: dense scans=<n> points=<total> median_ms=<x> min_ms=<y> max_ms=<z>
+    Dense {
+        /// Scans to aggregate.
+        #[arg(long, default_value_t = 150)]
+        scans: usize,
+        /// Timed repetitions.
+        #[arg(long, default_value_t = 5)]
+        reps: usize,
+    },
+    /// Time dataset generation (layers, sparse and dense ground truth) of a simulated sequence
+    /// with 1 and with 2 worker threads; prints scans per second for each.
+    Dataset {
+        /// Scans to simulate and process.
+        #[arg(long, default_value_t = 40)]
+        scans: usize,
+    },
     /// Measure the polar mode's error against exact mode on scans (the README's tolerances).
     ///
     /// Prints per scan: observability relative L1 error, observed-mask agreement, and the p50 /
@@ -340,6 +359,12 @@ fn run(cli: Cli) -> Result<()> {
         Cmd::Bench {
             what: BenchCmd::Accuracy { scans },
         } => bench_accuracy(&scans),
+        Cmd::Bench {
+            what: BenchCmd::Dense { scans, reps },
+        } => bench_dense(scans, reps),
+        Cmd::Bench {
+            what: BenchCmd::Dataset { scans },
+        } => bench_dataset(scans),
         Cmd::Dataset {
             root,
             out,
@@ -442,6 +467,94 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
     }
+}
+
+fn bench_dense(scans: usize, reps: usize) -> Result<()> {
+    if scans == 0 {
+        bail!("--scans must be at least 1");
+    }
+    let dir = tempfile::tempdir()?;
+    // At 0.8 m per scan, all scans lie within 2 r of the middle frame when r covers half of
+    // the track; widen r to make exactly `scans` scans aggregate.
+    let cfg = SimConfig {
+        scans,
+        seed: 1,
+        ..SimConfig::default()
+    };
+    let pb = bar(scans as u64, "simulating");
+    simulate(dir.path(), &cfg, &|| pb.inc(1))?;
+    pb.finish_and_clear();
+    let seq = semgrid::kitti::Sequence::open(dir.path(), "00", true)?;
+    let t = scans / 2;
+    let reach = cfg.ego_speed * 0.1 * scans as f64;
+    let mut gt =
+        semgrid::groundtruth::GtBuilder::new(gridcore::LabelMap::default(), reach / 2.0 + 1.0)?;
+    let mut cache = semgrid::groundtruth::ScanCache::default();
+    let mut out = vec![0u8; gridcore::CELLS];
+    let first = gt.dense(&seq, t, &mut cache, &mut out)?;
+    let points: usize = (0..seq.scans.len())
+        .map(|k| cache.get(&seq, k).map(|s| s.labels.len()))
+        .sum::<Result<usize>>()?;
+    let mut ms = Vec::new();
+    for _ in 0..reps.max(1) {
+        let start = Instant::now();
+        std::hint::black_box(gt.dense(&seq, t, &mut cache, &mut out)?);
+        ms.push(start.elapsed().as_secs_f64() * 1e3);
+    }
+    ms.sort_by(f64::total_cmp);
+    println!(
+        "dense frame {t}: {} labelled cells, {} moving cells",
+        first.labelled, first.moving_cells
+    );
+    println!(
+        "dense scans={} points={points} median_ms={:.1} min_ms={:.1} max_ms={:.1}",
+        first.aggregated,
+        ms[ms.len() / 2],
+        ms[0],
+        ms[ms.len() - 1]
+    );
+    Ok(())
+}
+
+fn bench_dataset(scans: usize) -> Result<()> {
+    let dir = tempfile::tempdir()?;
+    let root = dir.path().join("root");
+    let cfg = SimConfig {
+        scans,
+        seed: 1,
+        ..SimConfig::default()
+    };
+    simulate(&root, &cfg, &|| {})?;
+    for jobs in [1, 2] {
+        let opts = semgrid::dataset::DatasetOptions {
+            root: root.clone(),
+            out: dir.path().join(format!("out{jobs}")),
+            sequences: None,
+            dense: true,
+            mode: Mode::Exact,
+            height_offset: 0.0,
+            max_range: 50.0,
+            label_config: None,
+            jobs: Some(jobs),
+            png: false,
+            shard: None,
+        };
+        let s = semgrid::dataset::run(&opts, &|_| ProgressBar::hidden())?;
+        let agg: Vec<usize> = s
+            .merged
+            .scans
+            .iter()
+            .filter_map(|r| r.aggregated_scans)
+            .collect();
+        println!(
+            "dataset jobs={jobs} scans={} seconds={:.2} scans_per_s={:.2} mean_aggregated={:.1}",
+            s.computed,
+            s.seconds,
+            s.computed as f64 / s.seconds,
+            agg.iter().sum::<usize>() as f64 / agg.len().max(1) as f64
+        );
+    }
+    Ok(())
 }
 
 fn bench_accuracy(scans: &[PathBuf]) -> Result<()> {

@@ -9,7 +9,7 @@ use crate::geometry::{cell_of, CELLS};
 use crate::labels::{LabelMap, CLASSES, CLASS_WEIGHTS, UNLABELED};
 use crate::points::StridedPoints;
 use crate::Error;
-use nalgebra::{Isometry3, Point3};
+use nalgebra::Isometry3;
 
 /// Length in `u16` elements of a [`ClassCounts`] buffer: `CELLS * CLASSES` (12.0 MB).
 pub const CLASS_COUNTS_LEN: usize = CELLS * CLASSES;
@@ -104,6 +104,15 @@ impl<B: AsRef<[u16]> + AsMut<[u16]>> ClassCounts<B> {
             return Err(Error::LengthMismatch);
         }
         let mut stats = CountStats::default();
+        // Only x and y of a moved point matter: the top two rows of the rigid transform, taken
+        // from the isometry once rather than rotating each point by its quaternion.
+        let rows = transform.map(|t| {
+            let m = t.to_homogeneous();
+            [
+                [m[(0, 0)], m[(0, 1)], m[(0, 2)], m[(0, 3)]],
+                [m[(1, 0)], m[(1, 1)], m[(1, 2)], m[(1, 3)]],
+            ]
+        });
         let counts = self.counts_mut();
         for (p, &label) in points.iter().zip(labels) {
             let class = map.class_of(label);
@@ -118,11 +127,11 @@ impl<B: AsRef<[u16]> + AsMut<[u16]>> ClassCounts<B> {
                 stats.skipped += 1;
                 continue;
             }
-            let (x, y) = match transform {
-                Some(t) => {
-                    let q = t.transform_point(&Point3::new(p.x, p.y, p.z));
-                    (q.x, q.y)
-                }
+            let (x, y) = match &rows {
+                Some([a, b]) => (
+                    a[0] * p.x + a[1] * p.y + a[2] * p.z + a[3],
+                    b[0] * p.x + b[1] * p.y + b[2] * p.z + b[3],
+                ),
                 None => (p.x, p.y),
             };
             match cell_of(x, y) {

@@ -4,13 +4,16 @@
 use super::strategies::kitti_bytes;
 use gridcore::labels::CLASS_WEIGHTS;
 use gridcore::nalgebra::{Isometry3, Translation3, UnitQuaternion};
-use gridcore::{encode_cell, ClassCounts, LabelMap, Select, StridedPoints, CELLS, CLASSES, CLASS_COUNTS_LEN, COLS, UNLABELED};
+use gridcore::{
+    encode_cell, ClassCounts, LabelMap, Select, StridedPoints, CELLS, CLASSES, CLASS_COUNTS_LEN,
+    COLS, UNLABELED,
+};
 use proptest::prelude::*;
 
 /// Raw labels to draw from: every SemanticKITTI class, moving ones, unlabeled ones, unknown ones.
 const RAW: [u16; 40] = [
-    0, 1, 10, 11, 13, 15, 16, 18, 20, 30, 31, 32, 40, 44, 48, 49, 50, 51, 52, 60, 70, 71, 72, 80, 81, 99, 252, 253,
-    254, 255, 256, 257, 258, 259, 2, 100, 251, 260, 1000, 65535,
+    0, 1, 10, 11, 13, 15, 16, 18, 20, 30, 31, 32, 40, 44, 48, 49, 50, 51, 52, 60, 70, 71, 72, 80,
+    81, 99, 252, 253, 254, 255, 256, 257, 258, 259, 2, 100, 251, 260, 1000, 65535,
 ];
 
 /// The reference: weighted argmax, ties to the lower id, 255 with no labelled point.
@@ -40,16 +43,26 @@ fn reference(labels: &[u32], map: &LabelMap, select: Select) -> u8 {
 }
 
 fn label() -> impl Strategy<Value = u32> {
-    (prop::sample::select(&RAW[..]), any::<u16>()).prop_map(|(raw, inst)| u32::from(raw) | u32::from(inst) << 16)
+    (prop::sample::select(&RAW[..]), any::<u16>())
+        .prop_map(|(raw, inst)| u32::from(raw) | u32::from(inst) << 16)
 }
 
 /// A few cells, each with its own label mix; cells are (row, col).
 fn cells() -> impl Strategy<Value = Vec<((usize, usize), Vec<u32>)>> {
-    prop::collection::vec(((0usize..501, 0usize..1001), prop::collection::vec(label(), 1..30)), 1..8)
+    prop::collection::vec(
+        (
+            (0usize..501, 0usize..1001),
+            prop::collection::vec(label(), 1..30),
+        ),
+        1..8,
+    )
 }
 
 fn centre(r: usize, c: usize) -> (f32, f32) {
-    ((-50.05 + 0.1 * (c as f64 + 0.5)) as f32, (25.05 - 0.1 * (r as f64 + 0.5)) as f32)
+    (
+        (-50.05 + 0.1 * (c as f64 + 0.5)) as f32,
+        (25.05 - 0.1 * (r as f64 + 0.5)) as f32,
+    )
 }
 
 fn scan(cells: &[((usize, usize), Vec<u32>)]) -> (Vec<u8>, Vec<u32>) {
@@ -149,6 +162,9 @@ fn labels_must_match_points() {
     let bytes = kitti_bytes(&[[1.0, 1.0, 0.0, 0.0]]);
     let points = StridedPoints::from_kitti_bytes(&bytes).unwrap();
     let mut counts = ClassCounts::new(vec![0u16; CLASS_COUNTS_LEN]).unwrap();
-    assert_eq!(counts.add_points(&points, &[], &map, None, Select::All), Err(gridcore::Error::LengthMismatch));
+    assert_eq!(
+        counts.add_points(&points, &[], &map, None, Select::All),
+        Err(gridcore::Error::LengthMismatch)
+    );
     assert!(ClassCounts::new(vec![0u16; CLASS_COUNTS_LEN - 1]).is_err());
 }
