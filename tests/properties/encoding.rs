@@ -98,7 +98,7 @@ proptest! {
         cells.sort_by_key(|c| c.0);
         cells.dedup_by(|a, b| {
             if a.0 == b.0 {
-                b.1.extend(a.1.drain(..));
+                b.1.append(&mut a.1);
                 true
             } else {
                 false
