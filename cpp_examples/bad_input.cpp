@@ -1,0 +1,103 @@
+// bad_input: every kind of bad input through the ABI returns its status code; run under
+// AddressSanitizer + UBSan by the tests, which must see no error.
+#include "common.hpp"
+
+#include <iostream>
+#include <limits>
+
+static int passed = 0, failed = 0;
+
+static void expect(gridcore_status got, gridcore_status want, const char *what) {
+  if (got == want) {
+    ++passed;
+  } else {
+    ++failed;
+    std::cerr << "FAIL " << what << ": status " << static_cast<unsigned>(got) << ", expected " << static_cast<unsigned>(want) << "\n";
+  }
+}
+
+static void expect_true(bool ok, const char *what) {
+  if (ok) {
+    ++passed;
+  } else {
+    ++failed;
+    std::cerr << "FAIL " << what << "\n";
+  }
+}
+
+int main() {
+  const float nan = std::numeric_limits<float>::quiet_NaN();
+  const float inf = std::numeric_limits<float>::infinity();
+  // Two good points, one NaN point, one infinite point (x, y, z, intensity).
+  const float pts[16] = {3, 0, -1, 0.5f, -10, 20, 1, 0.1f, nan, 1, 1, 1, 1, inf, 0, 0};
+  const auto *bytes = reinterpret_cast<const uint8_t *>(pts);
+  std::vector<float> out(GRIDCORE_LAYERS * GRIDCORE_CELLS);
+  size_t n = 0;
+  gridcore_stats stats{};
+
+  expect(gridcore_mapper_new(GRIDCORE_MODE_EXACT, 0.0f, nullptr), GRIDCORE_STATUS_NULL_PARAMETER, "new: NULL out");
+  gridcore_mapper *m = nullptr;
+  expect(gridcore_mapper_new(7, 0.0f, &m), GRIDCORE_STATUS_INVALID_ARGUMENT, "new: unknown mode");
+  expect(gridcore_mapper_new(GRIDCORE_MODE_EXACT, nan, &m), GRIDCORE_STATUS_INVALID_ARGUMENT, "new: NaN height offset");
+  expect(gridcore_mapper_new(GRIDCORE_MODE_EXACT, 0.0f, &m), GRIDCORE_STATUS_OK, "new");
+
+  expect(gridcore_mapper_compute(nullptr, bytes, 4, 16, 0, 4, 8, 12, &stats), GRIDCORE_STATUS_NULL_PARAMETER, "compute: NULL mapper");
+  expect(gridcore_mapper_compute(m, nullptr, 4, 16, 0, 4, 8, 12, &stats), GRIDCORE_STATUS_NULL_PARAMETER, "compute: NULL points");
+  expect(gridcore_mapper_compute(m, bytes, 4, 12, 0, 4, 8, 12, &stats), GRIDCORE_STATUS_INVALID_ARGUMENT, "compute: stride smaller than the fields");
+  expect(gridcore_mapper_compute(m, bytes, 4, 0, 0, 0, 0, 0, &stats), GRIDCORE_STATUS_INVALID_ARGUMENT, "compute: zero stride");
+  expect(gridcore_mapper_compute(m, bytes, 4, 16, 0, 4, 8, 13, &stats), GRIDCORE_STATUS_INVALID_ARGUMENT, "compute: offset outside the stride");
+  expect(gridcore_mapper_compute(m, bytes, std::numeric_limits<size_t>::max() / 8, 16, 0, 4, 8, 12, &stats),
+         GRIDCORE_STATUS_SIZE_OVERFLOW, "compute: count * stride overflows");
+
+  // A zero count is a valid, empty scan (points may then be NULL).
+  expect(gridcore_mapper_compute(m, nullptr, 0, 16, 0, 4, 8, 12, &stats), GRIDCORE_STATUS_OK, "compute: zero count");
+  expect(gridcore_mapper_layers(m, out.data(), out.size(), &n), GRIDCORE_STATUS_OK, "layers after empty scan");
+  bool empty = std::isnan(out[0]) && out[3 * GRIDCORE_CELLS] == 0.0f;
+  expect_true(empty && stats.points == 0, "zero count gives empty layers");
+
+  // NaN and infinite coordinates are skipped and counted, not errors.
+  expect(gridcore_mapper_compute(m, bytes, 4, 16, 0, 4, 8, 12, &stats), GRIDCORE_STATUS_OK, "compute: with NaN / inf points");
+  expect_true(stats.points == 4 && stats.used == 2 && stats.skipped_non_finite == 2, "NaN / inf points counted as skipped");
+  gridcore_stats again{};
+  expect(gridcore_mapper_stats(m, &again), GRIDCORE_STATUS_OK, "stats");
+  expect_true(again.used == stats.used, "stats match compute");
+
+  expect(gridcore_mapper_layers(m, out.data(), out.size() - 1, &n), GRIDCORE_STATUS_BUFFER_TOO_SMALL, "layers: buffer shorter than the grid");
+  expect(gridcore_mapper_layer(m, 0, out.data(), GRIDCORE_CELLS - 1, &n), GRIDCORE_STATUS_BUFFER_TOO_SMALL, "layer: buffer shorter than the grid");
+  expect(gridcore_mapper_layer(m, 5, out.data(), out.size(), &n), GRIDCORE_STATUS_INVALID_ARGUMENT, "layer: no such layer");
+  expect(gridcore_mapper_layer(m, 0, nullptr, out.size(), &n), GRIDCORE_STATUS_NULL_PARAMETER, "layer: NULL out");
+  expect(gridcore_mapper_layer(m, 0, out.data(), out.size(), nullptr), GRIDCORE_STATUS_NULL_PARAMETER, "layer: NULL out_n");
+  const float *view = nullptr;
+  size_t len = 0;
+  expect(gridcore_mapper_layer_view(m, 9, &view, &len), GRIDCORE_STATUS_INVALID_ARGUMENT, "view: no such layer");
+  expect(gridcore_mapper_layer_view(m, 3, &view, &len), GRIDCORE_STATUS_OK, "view");
+  expect_true(view != nullptr && len == GRIDCORE_CELLS, "view covers the grid");
+
+  std::vector<uint8_t> grid(GRIDCORE_CELLS);
+  const uint32_t labels[4] = {10, 40, 40, 252};
+  size_t labelled = 0;
+  expect(gridcore_encode_labels(bytes, 4, 16, 0, 4, 8, 12, nullptr, grid.data(), grid.size(), &labelled),
+         GRIDCORE_STATUS_NULL_PARAMETER, "encode: NULL labels");
+  expect(gridcore_encode_labels(bytes, 4, 16, 0, 4, 8, 12, labels, grid.data(), grid.size() - 1, &labelled),
+         GRIDCORE_STATUS_BUFFER_TOO_SMALL, "encode: buffer shorter than the grid");
+  expect(gridcore_encode_labels(bytes, 4, 16, 0, 4, 8, 12, labels, grid.data(), grid.size(), &labelled), GRIDCORE_STATUS_OK, "encode");
+  expect_true(labelled == 2, "encode: two labelled cells (the NaN and inf points are skipped)");
+
+  char msg[8];
+  expect(gridcore_status_message(GRIDCORE_STATUS_NULL_PARAMETER, msg, sizeof msg, &n), GRIDCORE_STATUS_BUFFER_TOO_SMALL, "message: truncated");
+  expect_true(n == 7 && msg[7] == '\0', "message: NUL-terminated");
+  expect(gridcore_status_message(GRIDCORE_STATUS_OK, nullptr, 8, &n), GRIDCORE_STATUS_NULL_PARAMETER, "message: NULL buffer");
+
+  // Freed and never-created handles are detected, not dereferenced.
+  gridcore_mapper_free(m);
+  expect(gridcore_mapper_compute(m, bytes, 4, 16, 0, 4, 8, 12, &stats), GRIDCORE_STATUS_INVALID_HANDLE, "compute: freed handle");
+  expect(gridcore_mapper_stats(m, &stats), GRIDCORE_STATUS_INVALID_HANDLE, "stats: freed handle");
+  gridcore_mapper_free(m);  // a second free is ignored
+  gridcore_mapper_free(nullptr);
+  alignas(16) unsigned char fake[64] = {};
+  auto *never = reinterpret_cast<gridcore_mapper *>(fake);
+  expect(gridcore_mapper_layer(never, 0, out.data(), out.size(), &n), GRIDCORE_STATUS_INVALID_HANDLE, "layer: never-created handle");
+
+  std::cout << "bad_input: " << passed << " passed, " << failed << " failed\n";
+  return failed == 0 ? 0 : 1;
+}

@@ -1,0 +1,75 @@
+// Helpers shared by the examples: KITTI .bin reading, .npy / PGM writing, status checks.
+#pragma once
+
+#include <gridcore.h>
+
+#include <cmath>
+#include <cstdint>
+#include <cstdio>
+#include <cstdlib>
+#include <fstream>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+namespace example {
+
+// Throws with the library's message when a call fails.
+inline void check(gridcore_status s, const char *what) {
+  if (s == GRIDCORE_STATUS_OK) return;
+  char msg[128];
+  size_t n = 0;
+  gridcore_status_message(s, msg, sizeof msg, &n);
+  throw std::runtime_error(std::string(what) + ": " + msg + " (status " + std::to_string(static_cast<unsigned>(s)) + ")");
+}
+
+// Reads a KITTI .bin scan: packed float32 x, y, z, remission.
+inline std::vector<float> read_kitti(const std::string &path) {
+  std::ifstream f(path, std::ios::binary | std::ios::ate);
+  if (!f) throw std::runtime_error(path + ": cannot read");
+  const auto size = static_cast<size_t>(f.tellg());
+  if (size % 16 != 0) throw std::runtime_error(path + ": size is not a multiple of 16 bytes");
+  std::vector<float> v(size / 4);
+  f.seekg(0);
+  f.read(reinterpret_cast<char *>(v.data()), static_cast<std::streamsize>(size));
+  return v;
+}
+
+// Writes a C-order float32 .npy of shape (layers, rows, cols).
+inline void write_npy(const std::string &path, const std::vector<float> &data, size_t layers) {
+  std::string header = "{'descr': '<f4', 'fortran_order': False, 'shape': (" + std::to_string(layers) + ", " +
+                       std::to_string(GRIDCORE_ROWS) + ", " + std::to_string(GRIDCORE_COLS) + "), }";
+  while ((10 + header.size() + 1) % 64 != 0) header += ' ';
+  header += '\n';
+  std::ofstream f(path, std::ios::binary);
+  if (!f) throw std::runtime_error(path + ": cannot write");
+  const unsigned char magic[8] = {0x93, 'N', 'U', 'M', 'P', 'Y', 1, 0};
+  f.write(reinterpret_cast<const char *>(magic), 8);
+  const uint16_t len = static_cast<uint16_t>(header.size());
+  f.put(static_cast<char>(len & 0xff));
+  f.put(static_cast<char>(len >> 8));
+  f.write(header.data(), static_cast<std::streamsize>(header.size()));
+  f.write(reinterpret_cast<const char *>(data.data()), static_cast<std::streamsize>(data.size() * sizeof(float)));
+  if (!f) throw std::runtime_error(path + ": write failed");
+}
+
+// Writes one layer as an 8-bit PGM, `lo`..`hi` mapped to 1..255, NaN (no data) to 0.
+inline void write_pgm(const std::string &path, const float *layer, float lo, float hi) {
+  std::ofstream f(path, std::ios::binary);
+  if (!f) throw std::runtime_error(path + ": cannot write");
+  f << "P5\n" << GRIDCORE_COLS << ' ' << GRIDCORE_ROWS << "\n255\n";
+  for (size_t i = 0; i < GRIDCORE_CELLS; ++i) {
+    const float v = layer[i];
+    unsigned char px = 0;
+    if (!std::isnan(v)) {
+      const float t = (v - lo) / (hi - lo);
+      px = static_cast<unsigned char>(1 + 254 * std::fmin(1.0f, std::fmax(0.0f, t)));
+    }
+    f.put(static_cast<char>(px));
+  }
+}
+
+inline const char *const kLayerNames[GRIDCORE_LAYERS] = {"intensity", "min_detected_height", "max_detected_height",
+                                                        "observability", "min_observed_height"};
+
+}  // namespace example

@@ -1,0 +1,65 @@
+// minimal: a KITTI .bin scan -> the five layers through the C ABI.
+//   minimal SCAN.bin OUT_DIR [exact|polar] [--bench N]
+// Writes OUT_DIR/layers.npy (float32 (5, 501, 1001), as `semgrid layers`) and one PGM per
+// layer, and prints the stats. With --bench N, times N computations of the warm mapper and
+// prints a line in the format of `semgrid bench layers`.
+#include "common.hpp"
+
+#include <algorithm>
+#include <chrono>
+#include <cstring>
+#include <iostream>
+
+int main(int argc, char **argv) {
+  if (argc < 3) {
+    std::cerr << "usage: minimal SCAN.bin OUT_DIR [exact|polar] [--bench N]\n";
+    return 2;
+  }
+  try {
+    const std::string scan = argv[1], out = argv[2];
+    const bool polar = argc > 3 && std::strcmp(argv[3], "polar") == 0;
+    int reps = 0;
+    for (int i = 3; i + 1 < argc; ++i)
+      if (std::strcmp(argv[i], "--bench") == 0) reps = std::atoi(argv[i + 1]);
+
+    const std::vector<float> pts = example::read_kitti(scan);
+    const size_t count = pts.size() / 4;
+    gridcore_mapper *mapper = nullptr;
+    example::check(gridcore_mapper_new(polar ? GRIDCORE_MODE_POLAR : GRIDCORE_MODE_EXACT, 0.0f, &mapper), "mapper_new");
+
+    gridcore_stats stats{};
+    const auto *bytes = reinterpret_cast<const uint8_t *>(pts.data());
+    example::check(gridcore_mapper_compute(mapper, bytes, count, 16, 0, 4, 8, 12, &stats), "compute");
+    std::cout << scan << ": " << stats.points << " points, " << stats.used << " used, " << stats.outside_grid
+              << " outside the grid, " << stats.skipped_non_finite << " skipped (not finite)\n";
+
+    std::vector<float> layers(GRIDCORE_LAYERS * GRIDCORE_CELLS);
+    size_t n = 0;
+    example::check(gridcore_mapper_layers(mapper, layers.data(), layers.size(), &n), "layers");
+    example::write_npy(out + "/layers.npy", layers, GRIDCORE_LAYERS);
+    const float ranges[GRIDCORE_LAYERS][2] = {{0, 1}, {-2.5f, 2.5f}, {-2.5f, 2.5f}, {0, 1000}, {-2.5f, 2.5f}};
+    for (uint32_t l = 0; l < GRIDCORE_LAYERS; ++l) {
+      const float *view = nullptr;
+      size_t len = 0;
+      example::check(gridcore_mapper_layer_view(mapper, l, &view, &len), "layer_view");
+      example::write_pgm(out + "/" + example::kLayerNames[l] + ".pgm", view, ranges[l][0], ranges[l][1]);
+    }
+
+    if (reps > 0) {
+      std::vector<double> ms;
+      for (int r = 0; r < reps; ++r) {
+        const auto t0 = std::chrono::steady_clock::now();
+        example::check(gridcore_mapper_compute(mapper, bytes, count, 16, 0, 4, 8, 12, nullptr), "compute");
+        ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+      }
+      std::sort(ms.begin(), ms.end());
+      std::printf("layers mode=%s points=%zu median_ms=%.3f min_ms=%.3f max_ms=%.3f\n", polar ? "polar" : "exact", count,
+                  ms[ms.size() / 2], ms.front(), ms.back());
+    }
+    gridcore_mapper_free(mapper);
+    return 0;
+  } catch (const std::exception &e) {
+    std::cerr << "minimal: error: " << e.what() << "\n";
+    return 1;
+  }
+}

@@ -1,0 +1,83 @@
+#!/usr/bin/env python3
+"""Waits for the gridcore node's output and checks it against the layers that `semgrid layers`
+wrote for the same scan. Usage: check_grids.py EXPECTED.npy PREFIX FRAME_ID TIMEOUT_S
+Prints 'N passed, M failed' and exits non-zero on any failure."""
+import math
+import re
+import struct
+import sys
+
+import rospy
+from nav_msgs.msg import OccupancyGrid
+from std_msgs.msg import Float32MultiArray
+
+ROWS, COLS, LAYERS = 501, 1001, 5
+NAMES = ["intensity", "min_detected_height", "max_detected_height", "observability", "min_observed_height"]
+
+
+def read_npy_f32(path):
+    raw = open(path, "rb").read()
+    assert raw[:6] == b"\x93NUMPY", "not an .npy file"
+    hlen = struct.unpack("<H", raw[8:10])[0]
+    header = raw[10:10 + hlen].decode()
+    shape = tuple(int(v) for v in re.search(r"'shape': \(([^)]*)\)", header).group(1).replace(" ", "").split(",") if v)
+    assert "'<f4'" in header and shape == (LAYERS, ROWS, COLS), header
+    return struct.unpack("<%df" % (LAYERS * ROWS * COLS), raw[10 + hlen:])
+
+
+def scale(layer, v):
+    if math.isnan(v):
+        return -1
+    t = v * 100.0 if layer == 0 else (v if layer == 3 else (v + 3.0) / 6.0 * 100.0)
+    return int(math.floor(min(100.0, max(0.0, t)) + 0.5))
+
+
+def same(a, b):
+    return (math.isnan(a) and math.isnan(b)) or a == b
+
+
+def main():
+    expected_path, prefix, frame, timeout = sys.argv[1], sys.argv[2], sys.argv[3], float(sys.argv[4])
+    expected = read_npy_f32(expected_path)
+    rospy.init_node("check_grids", anonymous=True)
+    results = []
+
+    def check(ok, what):
+        results.append(ok)
+        print(("ok   " if ok else "FAIL ") + what, flush=True)
+
+    raw = rospy.wait_for_message(prefix + "/layers", Float32MultiArray, timeout=timeout)
+    check([d.size for d in raw.layout.dim] == [LAYERS, ROWS, COLS], "raw layers have dims 5 x 501 x 1001")
+    check(len(raw.data) == len(expected), "raw layers have 5 * 501 * 1001 values")
+    differ = sum(1 for a, b in zip(raw.data, expected) if not same(a, b))
+    check(differ == 0, "raw layers equal `semgrid layers` (%d values differ)" % differ)
+    for l, name in enumerate(NAMES):
+        g = rospy.wait_for_message(prefix + "/" + name, OccupancyGrid, timeout=timeout)
+        check(g.header.frame_id == frame, "%s: frame id %r" % (name, g.header.frame_id))
+        check((g.info.width, g.info.height) == (COLS, ROWS) and abs(g.info.resolution - 0.1) < 1e-6, "%s: 1001 x 501 cells of 0.1 m" % name)
+        # OccupancyGrid row 0 is -y: gridcore row 500. Unknown (-1) exactly where there is no data.
+        known = sum(1 for v in g.data if v >= 0)
+        if l == 3:
+            want = sum(1 for v in expected[3 * ROWS * COLS:4 * ROWS * COLS] if v > 0)
+            known = sum(1 for v in g.data if v > 0)
+        else:
+            want = sum(1 for v in expected[l * ROWS * COLS:(l + 1) * ROWS * COLS] if not math.isnan(v))
+        check(known == want, "%s: %d cells with data, expected %d" % (name, known, want))
+        # Every cell, scaled as the node documents, rows flipped (OccupancyGrid row 0 is -y).
+        off = 0
+        for r in range(ROWS):
+            src = expected[l * ROWS * COLS + r * COLS:l * ROWS * COLS + (r + 1) * COLS]
+            dst = g.data[(ROWS - 1 - r) * COLS:(ROWS - r) * COLS]
+            for v, og in zip(src, dst):
+                want = scale(l, v)
+                # The node scales in float32, this check in float64: allow one step at a rounding edge.
+                if (want == -1) != (og == -1) or abs(want - og) > 1:
+                    off += 1
+        check(off == 0, "%s: every cell scaled and row-flipped as documented (%d differ)" % (name, off))
+    failed = results.count(False)
+    print("ros: %d passed, %d failed" % (len(results) - failed, failed))
+    sys.exit(1 if failed else 0)
+
+
+if __name__ == "__main__":
+    main()

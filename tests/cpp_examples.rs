@@ -1,0 +1,359 @@
+//! The C++ examples are tests: gridffi is packaged, the CMake project in `cpp_examples/` is
+//! built twice (plain, and with AddressSanitizer + UBSan) with -Wall -Wextra -Wpedantic
+//! -Werror, and each example runs and is compared with `semgrid layers` on the same scan.
+//! Needs cmake (and libpcl-dev, Debian's ROS 1 packages for those examples): `.ci/run` installs
+//! them; where a tool is missing the test prints a notice and skips that part.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::sync::OnceLock;
+use std::time::{Duration, Instant};
+
+fn notice(msg: &str) {
+    // Straight to stderr: libtest captures only the print macros.
+    let _ = writeln!(std::io::stderr(), "NOTICE: {msg}");
+}
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn target_dir() -> PathBuf {
+    std::env::var_os("CARGO_TARGET_DIR").map_or_else(|| root().join("target"), PathBuf::from)
+}
+
+fn run(cmd: &mut Command, what: &str) -> String {
+    let out = cmd
+        .output()
+        .unwrap_or_else(|e| panic!("{what}: cannot start: {e}"));
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        out.status.success(),
+        "{what} failed ({}):\n{text}",
+        out.status
+    );
+    text
+}
+
+fn have(tool: &str) -> bool {
+    Command::new(tool)
+        .arg("--version")
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .is_ok()
+}
+
+struct Built {
+    plain: PathBuf,
+    asan: PathBuf,
+    scan: PathBuf,
+    expected: PathBuf,
+    expected_polar: PathBuf,
+    _dir: tempfile::TempDir,
+}
+
+/// Packages gridffi, builds both CMake trees and prepares a scan with its expected layers,
+/// once for all tests here. `None` when cmake is missing.
+fn built() -> Option<&'static Built> {
+    static B: OnceLock<Option<Built>> = OnceLock::new();
+    B.get_or_init(|| {
+        if !have("cmake") {
+            notice("cmake not installed; C++ example tests skipped (see .ci/run for the packages)");
+            return None;
+        }
+        let pkg = target_dir().join("gridcore-pkg");
+        run(
+            Command::new("bash")
+                .arg(root().join("gridffi/package.sh"))
+                .arg(&pkg),
+            "gridffi/package.sh",
+        );
+        let mut dirs = Vec::new();
+        for (name, sanitize) in [("cpp-build", "OFF"), ("cpp-build-asan", "ON")] {
+            let dir = target_dir().join(name);
+            run(
+                Command::new("cmake")
+                    .arg("-S")
+                    .arg(root().join("cpp_examples"))
+                    .arg("-B")
+                    .arg(&dir)
+                    .arg(format!("-DCMAKE_PREFIX_PATH={}", pkg.display()))
+                    .arg("-DCMAKE_BUILD_TYPE=Release")
+                    .arg(format!("-DGRIDCORE_EXAMPLES_SANITIZE={sanitize}")),
+                "cmake configure",
+            );
+            run(
+                Command::new("cmake").arg("--build").arg(&dir).arg("-j2"),
+                "cmake --build",
+            );
+            dirs.push(dir);
+        }
+        let dir = tempfile::tempdir().unwrap();
+        let sim = dir.path().join("sim");
+        let semgrid = env!("CARGO_BIN_EXE_semgrid");
+        run(
+            Command::new(semgrid)
+                .args(["simulate", "--scans", "1", "--seed", "3", "--out"])
+                .arg(&sim),
+            "simulate",
+        );
+        let scan = sim.join("sequences/00/velodyne/000000.bin");
+        let expected = dir.path().join("expected.npy");
+        let expected_polar = dir.path().join("expected_polar.npy");
+        run(
+            Command::new(semgrid)
+                .arg("layers")
+                .arg(&scan)
+                .arg("-o")
+                .arg(&expected),
+            "semgrid layers",
+        );
+        run(
+            Command::new(semgrid)
+                .arg("layers")
+                .arg(&scan)
+                .arg("-o")
+                .arg(&expected_polar)
+                .args(["--mode", "polar"]),
+            "semgrid layers --mode polar",
+        );
+        Some(Built {
+            asan: dirs.pop().unwrap(),
+            plain: dirs.pop().unwrap(),
+            scan,
+            expected,
+            expected_polar,
+            _dir: dir,
+        })
+    })
+    .as_ref()
+}
+
+/// The float data of a (5, 501, 1001) .npy, from whichever writer.
+fn npy_data(path: &Path) -> Vec<u8> {
+    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let npy = npyz::NpyFile::new(&bytes[..]).unwrap();
+    assert_eq!(npy.shape(), &[5, 501, 1001], "{}", path.display());
+    npy.into_vec::<f32>()
+        .unwrap()
+        .iter()
+        .flat_map(|v| v.to_bits().to_le_bytes())
+        .collect()
+}
+
+fn same_layers(out_dir: &Path, expected: &Path) {
+    assert!(
+        npy_data(&out_dir.join("layers.npy")) == npy_data(expected),
+        "{} differs from semgrid layers",
+        out_dir.display()
+    );
+}
+
+#[test]
+fn bad_input_returns_status_codes_under_asan_and_ubsan() {
+    let Some(b) = built() else { return };
+    let out = run(
+        &mut Command::new(b.asan.join("bad_input")),
+        "bad_input (ASan + UBSan)",
+    );
+    assert!(out.contains(" passed, 0 failed"), "{out}");
+}
+
+#[test]
+fn minimal_equals_semgrid_layers_in_both_modes_under_asan() {
+    let Some(b) = built() else { return };
+    for (mode, expected) in [("exact", &b.expected), ("polar", &b.expected_polar)] {
+        let out = tempfile::tempdir().unwrap();
+        run(
+            Command::new(b.asan.join("minimal"))
+                .arg(&b.scan)
+                .arg(out.path())
+                .arg(mode),
+            "minimal (ASan + UBSan)",
+        );
+        same_layers(out.path(), expected);
+        for layer in ["intensity", "observability"] {
+            let pgm = std::fs::read(out.path().join(format!("{layer}.pgm"))).unwrap();
+            assert!(pgm.starts_with(b"P5\n1001 501\n255\n") && pgm.len() == 16 + 501 * 1001);
+        }
+    }
+}
+
+#[test]
+fn minimal_against_the_shared_library_equals_semgrid_layers() {
+    let Some(b) = built() else { return };
+    let out = tempfile::tempdir().unwrap();
+    let text = run(
+        Command::new(b.plain.join("minimal_shared"))
+            .arg(&b.scan)
+            .arg(out.path())
+            .arg("exact"),
+        "minimal_shared",
+    );
+    assert!(text.contains("points"), "{text}");
+    same_layers(out.path(), &b.expected);
+}
+
+#[test]
+fn minimal_is_clean_under_valgrind() {
+    let Some(b) = built() else { return };
+    if !have("valgrind") {
+        return notice("valgrind not installed; skipped");
+    }
+    let out = tempfile::tempdir().unwrap();
+    run(
+        Command::new("valgrind")
+            .args([
+                "--error-exitcode=1",
+                "--leak-check=full",
+                "--errors-for-leak-kinds=definite",
+                "-q",
+            ])
+            .arg(b.plain.join("minimal"))
+            .arg(&b.scan)
+            .arg(out.path()),
+        "minimal under valgrind",
+    );
+    same_layers(out.path(), &b.expected);
+}
+
+#[test]
+fn pcl_example_reads_the_cloud_in_place_under_asan() {
+    let Some(b) = built() else { return };
+    let exe = b.asan.join("pcl_example");
+    if !exe.exists() {
+        return notice("PCL not found by CMake; pcl_example skipped (apt-get install libpcl-dev)");
+    }
+    let out = tempfile::tempdir().unwrap();
+    let text = run(
+        Command::new(&exe).arg(&b.scan).arg(out.path()),
+        "pcl_example (ASan + UBSan)",
+    );
+    assert!(text.contains("stride 32, intensity at byte 16"), "{text}");
+    same_layers(out.path(), &b.expected);
+}
+
+/// Every process of the ROS test, in one process group killed when the test ends, pass or fail.
+struct Group(Vec<std::process::Child>);
+
+impl Drop for Group {
+    fn drop(&mut self) {
+        for c in &mut self.0 {
+            // SAFETY: kill(2) on the child's own process group, which we created.
+            unsafe {
+                libc::kill(-(c.id() as i32), libc::SIGTERM);
+            }
+        }
+        std::thread::sleep(Duration::from_millis(300));
+        for c in &mut self.0 {
+            // SAFETY: as above.
+            unsafe {
+                libc::kill(-(c.id() as i32), libc::SIGKILL);
+            }
+            let _ = c.wait();
+        }
+    }
+}
+
+#[test]
+fn ros1_node_publishes_the_layers_of_each_cloud() {
+    use std::os::unix::process::CommandExt;
+    let Some(b) = built() else { return };
+    let node = b.plain.join("ros1_node");
+    if !node.exists() || !have("roscore") && !Path::new("/usr/bin/roscore").exists() {
+        return notice(
+            "ROS 1 not found; ros1_node test skipped (apt-get install ros-core-dev python3-rospy)",
+        );
+    }
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let home = tempfile::tempdir().unwrap();
+    let env = |c: &mut Command| {
+        c.env("ROS_MASTER_URI", format!("http://127.0.0.1:{port}"))
+            .env("ROS_HOME", home.path())
+            .env("ROS_LOG_DIR", home.path().join("log"))
+            .env("ROS_IP", "127.0.0.1")
+            .process_group(0);
+    };
+    let log = |name: &str| std::fs::File::create(home.path().join(name)).unwrap();
+    let spawn = |mut c: Command, name: &str| {
+        env(&mut c);
+        c.stdout(log(&format!("{name}.out")))
+            .stderr(log(&format!("{name}.err")))
+            .spawn()
+            .unwrap()
+    };
+    let mut group = Group(Vec::new());
+    let mut roscore = Command::new("roscore");
+    roscore.args(["-p", &port.to_string()]);
+    group.0.push(spawn(roscore, "roscore"));
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(
+            Instant::now() < deadline,
+            "roscore did not start within 30 s"
+        );
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    let mut n = Command::new(&node);
+    n.args([
+        "_input_topic:=points",
+        "_mode:=exact",
+        "_output_prefix:=grid",
+        "__name:=gridcore",
+    ]);
+    group.0.push(spawn(n, "node"));
+    let py = if Path::new("/usr/bin/python3").exists() {
+        "/usr/bin/python3"
+    } else {
+        "python3"
+    };
+    let mut publisher = Command::new(py);
+    publisher
+        .arg(root().join("cpp_examples/ros/publish_scan.py"))
+        .arg(&b.scan)
+        .args(["points", "velodyne", "20"]);
+    group.0.push(spawn(publisher, "publisher"));
+    let mut check = Command::new(py);
+    check
+        .arg(root().join("cpp_examples/ros/check_grids.py"))
+        .arg(&b.expected)
+        .args(["grid", "velodyne", "45"]);
+    env(&mut check);
+    let mut checker = check
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(90);
+    let status = loop {
+        if let Some(s) = checker.try_wait().unwrap() {
+            break s;
+        }
+        if Instant::now() > deadline {
+            let _ = checker.kill();
+            panic!("ROS checker did not finish within 90 s");
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    };
+    let out = checker.wait_with_output().unwrap();
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let node_log = std::fs::read_to_string(home.path().join("node.err")).unwrap_or_default();
+    assert!(
+        status.success() && text.contains(" passed, 0 failed"),
+        "{text}\nnode:\n{node_log}"
+    );
+}
