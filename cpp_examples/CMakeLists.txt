@@ -54,6 +54,11 @@ if(roscpp_FOUND AND sensor_msgs_FOUND AND nav_msgs_FOUND AND std_msgs_FOUND AND 
   target_include_directories(ros1_node SYSTEM PRIVATE ${roscpp_INCLUDE_DIRS} ${sensor_msgs_INCLUDE_DIRS}
                                                      ${nav_msgs_INCLUDE_DIRS} ${std_msgs_INCLUDE_DIRS})
   target_link_libraries(ros1_node PRIVATE gridcore::gridcore ${roscpp_LIBRARIES})
+  # A package layout roslaunch can resolve: BUILD/ros/gridcore_ros/{package.xml, launch, node}.
+  set(ros_pkg ${CMAKE_BINARY_DIR}/ros/gridcore_ros)
+  set_target_properties(ros1_node PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${ros_pkg})
+  configure_file(ros/package.xml ${ros_pkg}/package.xml COPYONLY)
+  configure_file(ros/gridcore_node.launch ${ros_pkg}/launch/gridcore_node.launch COPYONLY)
 elseif(NOT GRIDCORE_EXAMPLES_SANITIZE)
   message(STATUS "ROS 1 not found: skipping ros1_node (apt-get install ros-core-dev libnav-msgs-dev)")
 endif()

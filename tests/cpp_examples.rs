@@ -237,13 +237,43 @@ fn pcl_example_reads_the_cloud_in_place_under_asan() {
     );
     assert!(text.contains("stride 32, intensity at byte 16"), "{text}");
     same_layers(out.path(), &b.expected);
+
+    // The same scan as an ASCII .pcd (Rust's shortest round-trip float formatting): same layers.
+    let bytes = std::fs::read(&b.scan).unwrap();
+    let n = bytes.len() / 16;
+    let mut pcd = format!(
+        "# .PCD v0.7\nVERSION 0.7\nFIELDS x y z intensity\nSIZE 4 4 4 4\nTYPE F F F F\nCOUNT 1 1 1 1\nWIDTH {n}\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {n}\nDATA ascii\n"
+    );
+    for rec in bytes.chunks_exact(16) {
+        let v: Vec<String> = rec
+            .chunks_exact(4)
+            .map(|c| format!("{:?}", f32::from_le_bytes(c.try_into().unwrap())))
+            .collect();
+        pcd.push_str(&v.join(" "));
+        pcd.push('\n');
+    }
+    let pcd_path = out.path().join("scan.pcd");
+    std::fs::write(&pcd_path, pcd).unwrap();
+    let out2 = tempfile::tempdir().unwrap();
+    run(
+        Command::new(&exe).arg(&pcd_path).arg(out2.path()),
+        "pcl_example on a .pcd",
+    );
+    same_layers(out2.path(), &b.expected);
 }
 
-/// Every process of the ROS test, in one process group killed when the test ends, pass or fail.
-struct Group(Vec<std::process::Child>);
+/// Every process of the ROS test, each in its own process group, killed when the test ends,
+/// pass or fail; plus whatever matches `orphans` (roscore starts rosmaster in a session of its
+/// own, out of reach of its group).
+struct Group(Vec<std::process::Child>, Vec<String>);
 
 impl Drop for Group {
     fn drop(&mut self) {
+        for pattern in &self.1 {
+            let _ = Command::new("pkill")
+                .args(["-TERM", "-f", pattern])
+                .status();
+        }
         for c in &mut self.0 {
             // SAFETY: kill(2) on the child's own process group, which we created.
             unsafe {
@@ -265,7 +295,7 @@ impl Drop for Group {
 fn ros1_node_publishes_the_layers_of_each_cloud() {
     use std::os::unix::process::CommandExt;
     let Some(b) = built() else { return };
-    let node = b.plain.join("ros1_node");
+    let node = b.plain.join("ros/gridcore_ros/ros1_node");
     if !node.exists() || !have("roscore") && !Path::new("/usr/bin/roscore").exists() {
         return notice(
             "ROS 1 not found; ros1_node test skipped (apt-get install ros-core-dev python3-rospy)",
@@ -282,6 +312,7 @@ fn ros1_node_publishes_the_layers_of_each_cloud() {
             .env("ROS_HOME", home.path())
             .env("ROS_LOG_DIR", home.path().join("log"))
             .env("ROS_IP", "127.0.0.1")
+            .env("ROS_PACKAGE_PATH", b.plain.join("ros"))
             .process_group(0);
     };
     let log = |name: &str| std::fs::File::create(home.path().join(name)).unwrap();
@@ -292,7 +323,8 @@ fn ros1_node_publishes_the_layers_of_each_cloud() {
             .spawn()
             .unwrap()
     };
-    let mut group = Group(Vec::new());
+    // The port is unique to this test, so the pattern matches only its own master.
+    let mut group = Group(Vec::new(), vec![format!("rosmaster --core -p {port} ")]);
     let mut roscore = Command::new("roscore");
     roscore.args(["-p", &port.to_string()]);
     group.0.push(spawn(roscore, "roscore"));
