@@ -61,8 +61,9 @@ pub fn write_atomic(path: &Path, write: impl FnOnce(&mut dyn Write) -> Result<()
     Ok(())
 }
 
-/// Writes `data` as a C-order float32 `.npy` array of `shape`, atomically.
-pub fn write_npy_f32(path: &Path, shape: &[u64], data: &[f32]) -> Result<()> {
+/// Writes `data` as a C-order `.npy` array of `shape` (dtype from `T`: float32, uint8, ...),
+/// atomically.
+fn write_npy<T: npyz::AutoSerialize + Copy>(path: &Path, shape: &[u64], data: &[T]) -> Result<()> {
     debug_assert_eq!(shape.iter().product::<u64>() as usize, data.len());
     write_atomic(path, |w| {
         use npyz::WriterBuilder;
@@ -77,20 +78,14 @@ pub fn write_npy_f32(path: &Path, shape: &[u64], data: &[f32]) -> Result<()> {
     })
 }
 
+/// Writes `data` as a C-order float32 `.npy` array of `shape`, atomically.
+pub fn write_npy_f32(path: &Path, shape: &[u64], data: &[f32]) -> Result<()> {
+    write_npy(path, shape, data)
+}
+
 /// Writes `data` as a C-order uint8 `.npy` array of `shape`, atomically.
 pub fn write_npy_u8(path: &Path, shape: &[u64], data: &[u8]) -> Result<()> {
-    debug_assert_eq!(shape.iter().product::<u64>() as usize, data.len());
-    write_atomic(path, |w| {
-        use npyz::WriterBuilder;
-        let mut npy = npyz::WriteOptions::new()
-            .default_dtype()
-            .shape(shape)
-            .writer(w)
-            .begin_nd()?;
-        npy.extend(data.iter().copied())?;
-        npy.finish()?;
-        Ok(())
-    })
+    write_npy(path, shape, data)
 }
 
 /// Reads an `.npy` array of `T` and checks its shape; errors name the file and what is wrong.

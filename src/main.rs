@@ -261,14 +261,7 @@ fn run(cli: Cli) -> Result<()> {
             map,
         } => demo(&out, scans, seed, map),
         Cmd::Simulate { out, scans, seed } => {
-            let pb = bar(scans as u64, "simulating");
-            let cfg = SimConfig {
-                scans,
-                seed,
-                ..SimConfig::default()
-            };
-            let s = simulate(&out, &cfg, &|| pb.inc(1))?;
-            pb.finish_and_clear();
+            let s = simulate_with_bar(&out, scans, seed)?;
             let mean = s.points.iter().sum::<usize>() / s.points.len().max(1);
             println!(
                 "wrote {} scans ({} points per scan on average) to {}",
@@ -665,20 +658,26 @@ fn bar(n: u64, what: &str) -> ProgressBar {
     pb
 }
 
-fn demo(out: &Path, scans: usize, seed: u64, map: MapArgs) -> Result<()> {
-    if scans == 0 {
-        bail!("--scans must be at least 1");
-    }
-    map.config()?;
-    let sim_root = out.join("sim");
+/// Simulates a sequence of `scans` scans into `out` with a progress bar.
+fn simulate_with_bar(out: &Path, scans: usize, seed: u64) -> Result<semgrid::simulate::SimSummary> {
     let pb = bar(scans as u64, "simulating");
     let cfg = SimConfig {
         scans,
         seed,
         ..SimConfig::default()
     };
-    let sim = simulate(&sim_root, &cfg, &|| pb.inc(1))?;
+    let sim = simulate(out, &cfg, &|| pb.inc(1))?;
     pb.finish_and_clear();
+    Ok(sim)
+}
+
+fn demo(out: &Path, scans: usize, seed: u64, map: MapArgs) -> Result<()> {
+    if scans == 0 {
+        bail!("--scans must be at least 1");
+    }
+    map.config()?;
+    let sim_root = out.join("sim");
+    let sim = simulate_with_bar(&sim_root, scans, seed)?;
     println!(
         "simulated {} scans of SemanticKITTI sequence 00 into {}",
         scans,

@@ -94,6 +94,22 @@ impl Canvas {
         }
     }
 
+    /// Paints a layer plane (`ROWS x COLS`) with its top-left corner at `(x0, TITLE_H)`; no data
+    /// (NaN, or no ray for observability) is dark grey.
+    fn paint_layer(&mut self, x0: usize, layer: Layer, plane: &[f32], scale: Scale) {
+        for row in 0..ROWS {
+            for col in 0..COLS {
+                let v = plane.get(row * COLS + col).copied().unwrap_or(f32::NAN);
+                let colour = if v.is_nan() || (matches!(layer, Layer::Observability) && v <= 0.0) {
+                    NO_DATA
+                } else {
+                    viridis(scale.t(v))
+                };
+                self.set(x0 + col, row + TITLE_H, colour);
+            }
+        }
+    }
+
     /// Draws `text` with the 8 x 8 bitmap font, top-left at `(x, y)`.
     fn text(&mut self, x: usize, y: usize, text: &str, c: [u8; 3]) {
         for (n, ch) in text.chars().enumerate() {
@@ -145,17 +161,7 @@ pub fn write_layer_png(
     title: &str,
 ) -> Result<()> {
     let mut c = Canvas::new(COLS + PANEL_W, ROWS + TITLE_H, [0, 0, 0]);
-    for row in 0..ROWS {
-        for col in 0..COLS {
-            let v = plane.get(row * COLS + col).copied().unwrap_or(f32::NAN);
-            let colour = if v.is_nan() || (matches!(layer, Layer::Observability) && v <= 0.0) {
-                NO_DATA
-            } else {
-                viridis(scale.t(v))
-            };
-            c.set(col, row + TITLE_H, colour);
-        }
-    }
+    c.paint_layer(0, layer, plane, scale);
     c.text(8, 10, title, WHITE);
     // Colour bar: top is the high end.
     let (bx, by, bh) = (COLS + 16, TITLE_H + 40, ROWS - 110);
@@ -368,17 +374,7 @@ pub fn write_semantic_png(
     c.text(8, 10, title, WHITE);
     if let Some((layer, plane, offset)) = beside {
         let scale = Scale::for_layer(layer, plane, offset);
-        for row in 0..ROWS {
-            for col in 0..COLS {
-                let v = plane.get(row * COLS + col).copied().unwrap_or(f32::NAN);
-                let colour = if v.is_nan() || (matches!(layer, Layer::Observability) && v <= 0.0) {
-                    NO_DATA
-                } else {
-                    viridis(scale.t(v))
-                };
-                c.set(COLS + 8 + col, row + TITLE_H, colour);
-            }
-        }
+        c.paint_layer(COLS + 8, layer, plane, scale);
         let lo = label(scale.value_at(0.0));
         let hi = label(scale.value_at(1.0));
         c.text(

@@ -146,7 +146,8 @@ fn is_live(m: *const gridcore_mapper) -> bool {
     live().contains(&(m as usize))
 }
 
-/// The caller's strided point buffer as a checked slice.
+/// The caller's strided point buffer as a checked slice; `layout` is the ABI's
+/// `[stride, x_offset, y_offset, z_offset, intensity_offset]`.
 ///
 /// # Safety
 /// `points` must point to `count` readable records of `stride` bytes (the last record needs
@@ -154,8 +155,16 @@ fn is_live(m: *const gridcore_mapper) -> bool {
 unsafe fn strided<'a>(
     points: *const u8,
     count: usize,
-    layout: PointLayout,
+    layout: [usize; 5],
 ) -> Result<StridedPoints<'a>, gridcore_status> {
+    let [stride, x, y, z, intensity] = layout;
+    let layout = PointLayout {
+        stride,
+        x,
+        y,
+        z,
+        intensity,
+    };
     layout.check().map_err(gridcore_status::from)?;
     if count == 0 {
         return StridedPoints::new(&[], 0, layout).map_err(gridcore_status::from);
@@ -327,13 +336,7 @@ pub unsafe extern "C" fn gridcore_mapper_compute(
         if !is_live(mapper) {
             return gridcore_status::InvalidHandle;
         }
-        let layout = PointLayout {
-            stride,
-            x: x_offset,
-            y: y_offset,
-            z: z_offset,
-            intensity: intensity_offset,
-        };
+        let layout = [stride, x_offset, y_offset, z_offset, intensity_offset];
         // SAFETY: the caller's promise on `points`.
         let pts = match unsafe { strided(points, count, layout) } {
             Ok(p) => p,
@@ -512,13 +515,7 @@ pub unsafe extern "C" fn gridcore_encode_labels(
         if len < CELLS {
             return gridcore_status::BufferTooSmall;
         }
-        let layout = PointLayout {
-            stride,
-            x: x_offset,
-            y: y_offset,
-            z: z_offset,
-            intensity: intensity_offset,
-        };
+        let layout = [stride, x_offset, y_offset, z_offset, intensity_offset];
         // SAFETY: the caller's promise on `points`.
         let pts = match unsafe { strided(points, count, layout) } {
             Ok(p) => p,
