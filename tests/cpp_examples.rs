@@ -262,6 +262,53 @@ fn pcl_example_reads_the_cloud_in_place_under_asan() {
     same_layers(out2.path(), &b.expected);
 }
 
+#[test]
+fn an_install_prefix_works_with_pkg_config() {
+    let Some(b) = built() else { return };
+    if !have("pkg-config") {
+        return notice("pkg-config not installed; skipped");
+    }
+    // A second, separate prefix, as `gridffi/package.sh /usr/local` would make.
+    let prefix = tempfile::tempdir().unwrap();
+    run(
+        Command::new("bash")
+            .arg(root().join("gridffi/package.sh"))
+            .arg(prefix.path()),
+        "package.sh PREFIX",
+    );
+    let flags = run(
+        Command::new("pkg-config")
+            .args(["--cflags", "--libs", "gridcore"])
+            .env("PKG_CONFIG_PATH", prefix.path().join("lib/pkgconfig")),
+        "pkg-config gridcore",
+    );
+    // pkg-config's -lgridcore links the shared library (the CMake targets cover the static one).
+    let exe = prefix.path().join("minimal_pc");
+    let mut cc = Command::new("c++");
+    cc.args([
+        "-std=c++17",
+        "-O2",
+        "-Wall",
+        "-Wextra",
+        "-Wpedantic",
+        "-Werror",
+        "-o",
+    ])
+    .arg(&exe)
+    .arg(root().join("cpp_examples/minimal.cpp"))
+    .args(flags.split_whitespace());
+    run(&mut cc, "c++ with pkg-config flags");
+    let out = tempfile::tempdir().unwrap();
+    run(
+        Command::new(&exe)
+            .arg(&b.scan)
+            .arg(out.path())
+            .env("LD_LIBRARY_PATH", prefix.path().join("lib")),
+        "minimal built with pkg-config",
+    );
+    same_layers(out.path(), &b.expected);
+}
+
 /// Every process of the ROS test, each in its own process group, killed when the test ends,
 /// pass or fail; plus whatever matches `orphans` (roscore starts rosmaster in a session of its
 /// own, out of reach of its group).
