@@ -119,13 +119,13 @@ proptest! {
         }
         prop_assert_eq!(labelled, expect_labelled);
         // encode_over leaves cells without counted points alone.
-        let mut under = vec![7u8; CELLS];
+        let mut under = vec![200u8; CELLS]; // 200: no class id, not unlabeled
         counts.encode_over(&mut under).unwrap();
         for ((r, c), ls) in &cells {
             let want = reference(ls, &map, select);
-            prop_assert_eq!(under[r * COLS + c], if want == UNLABELED { 7 } else { want });
+            prop_assert_eq!(under[r * COLS + c], if want == UNLABELED { 200 } else { want });
         }
-        prop_assert_eq!(under.iter().filter(|&&v| v != 7).count(), expect_labelled);
+        prop_assert_eq!(under.iter().filter(|&&v| v != 200).count(), expect_labelled);
     }
 
     #[test]
