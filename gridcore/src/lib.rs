@@ -34,7 +34,7 @@
 //! points streamed through an optional `nalgebra` isometry for multi-scan aggregation) and the
 //! weighted argmax of [`encode_cell`]; [`ConfusionMatrix`] scores predictions with per-class IoU.
 //!
-//! Minimum supported Rust version: 1.81.
+//! Minimum supported Rust version: 1.87 (nalgebra 0.34 needs it); tested with 1.95.
 #![cfg_attr(not(test), no_std)]
 #![forbid(unsafe_code)]
 #![deny(missing_docs)]
