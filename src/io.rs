@@ -9,7 +9,7 @@ use std::path::Path;
 /// Fails, naming the file, when it cannot be read or its size is not a multiple of 16 bytes.
 pub fn read_scan_bytes(path: &Path) -> Result<Vec<u8>> {
     let bytes = std::fs::read(path).with_context(|| format!("{}: cannot read", path.display()))?;
-    if bytes.len() % 16 != 0 {
+    if !bytes.len().is_multiple_of(16) {
         bail!(
             "{}: size {} bytes is not a multiple of 16 (4 f32 per point): not a KITTI .bin scan",
             path.display(),

@@ -110,7 +110,7 @@ pub fn velodyne_poses(
 /// Decodes a `.label` file: one little-endian u32 per point. Fails, naming the file and both
 /// counts, when the count differs from the scan's `points`.
 pub fn parse_labels(bytes: &[u8], points: usize, what: &str) -> Result<Vec<u32>> {
-    if bytes.len() % 4 != 0 {
+    if !bytes.len().is_multiple_of(4) {
         bail!(
             "{what}: size {} bytes is not a multiple of 4 (one u32 per point)",
             bytes.len()

@@ -115,7 +115,7 @@ impl<'a> StridedPoints<'a> {
 
     /// Wraps a whole KITTI `.bin` buffer; fails when its length is not a multiple of 16 bytes.
     pub fn from_kitti_bytes(data: &'a [u8]) -> Result<Self, Error> {
-        if data.len() % PointLayout::KITTI.stride != 0 {
+        if !data.len().is_multiple_of(PointLayout::KITTI.stride) {
             return Err(Error::PartialPoint);
         }
         Self::new(
