@@ -89,10 +89,11 @@ fuzz_target!(|c: Case| {
 
     // A handle's life: bad modes refused, freed handles detected.
     let mut h = std::ptr::null_mut();
-    let mode = if c.new_mode % 4 == 1 {
-        9
+    // Exact, or an unknown mode (polar would build a lookup table per case: too slow here).
+    let mode = if c.new_mode % 2 == 1 {
+        c.new_mode | 2
     } else {
-        c.new_mode % 4 % 2 * 0
+        GRIDCORE_MODE_EXACT
     };
     // SAFETY: h is writable.
     let s = unsafe { gridcore_mapper_new(mode, c.height_offset, &mut h) };
