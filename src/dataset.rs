@@ -100,6 +100,16 @@ pub struct Manifest {
     pub scans: Vec<ScanRecord>,
 }
 
+impl Manifest {
+    /// Scans aggregated per frame of the dense ground truth (empty without dense ground truth).
+    pub fn aggregated_scans(&self) -> Vec<usize> {
+        self.scans
+            .iter()
+            .filter_map(|r| r.aggregated_scans)
+            .collect()
+    }
+}
+
 /// What a run did.
 #[derive(Debug)]
 pub struct DatasetSummary {

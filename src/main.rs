@@ -533,12 +533,7 @@ fn bench_dataset(scans: usize) -> Result<()> {
             shard: None,
         };
         let s = semgrid::dataset::run(&opts, &|_| ProgressBar::hidden())?;
-        let agg: Vec<usize> = s
-            .merged
-            .scans
-            .iter()
-            .filter_map(|r| r.aggregated_scans)
-            .collect();
+        let agg = s.merged.aggregated_scans();
         println!(
             "dataset jobs={jobs} scans={} seconds={:.2} scans_per_s={:.2} mean_aggregated={:.1}",
             s.computed,
@@ -618,12 +613,7 @@ fn dataset(opts: &semgrid::dataset::DatasetOptions) -> Result<()> {
             semgrid::report::label_distribution_table(&sparse, dense.as_ref(), n)
         );
     }
-    let agg: Vec<usize> = s
-        .merged
-        .scans
-        .iter()
-        .filter_map(|r| r.aggregated_scans)
-        .collect();
+    let agg = s.merged.aggregated_scans();
     if let (Some(lo), Some(hi)) = (agg.iter().min(), agg.iter().max()) {
         println!(
             "dense ground truth aggregated {lo} to {hi} scans per frame (mean {:.1})",
