@@ -463,7 +463,7 @@ pub fn write_confusion_png(path: &Path, m: &gridcore::ConfusionMatrix, title: &s
             }
         }
     }
-    // Column labels: the first four letters of each class, under the matrix.
+    // Column labels: the first five letters of each class, under the matrix.
     for p in 0..n {
         let name: String = gridcore::CLASS_NAMES[p].chars().take(5).collect();
         c.text(left + p * cell + 2, top + n * cell + 8, &name, ink);
