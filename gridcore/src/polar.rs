@@ -305,8 +305,8 @@ struct Parts<'a> {
     passing: &'a mut [f32],
     steepest: &'a mut [f32],
     /// Per-azimuth and per-range weight factors.
-    g: &'a [f32],
-    h: &'a [f32],
+    g: &'a mut [f32],
+    h: &'a mut [f32],
 }
 
 impl<B: AsRef<[f32]> + AsMut<[f32]>> PolarGrid<B> {
@@ -334,7 +334,7 @@ impl<B: AsRef<[f32]> + AsMut<[f32]>> PolarGrid<B> {
         };
         let dtheta = core::f64::consts::TAU / a as f64;
         let dr = f64::from(config.range_bin_m);
-        let (g, h) = grid.tables_mut();
+        let Parts { g, h, .. } = grid.parts();
         for (k, g) in g.iter_mut().enumerate() {
             // Centre azimuth of bin k (0 at -x, counter-clockwise).
             let theta = (k as f64 + 0.5) * dtheta - core::f64::consts::PI;
@@ -354,15 +354,6 @@ impl<B: AsRef<[f32]> + AsMut<[f32]>> PolarGrid<B> {
         self.config
     }
 
-    fn tables_mut(&mut self) -> (&mut [f32], &mut [f32]) {
-        let a = self.config.azimuth_bins as usize;
-        let start = 2 * a * (self.range_bins + 1) + 2 * a;
-        let b = self.buf.as_mut();
-        let t = b.get_mut(start..).unwrap_or(&mut []);
-        let (g, h) = t.split_at_mut(a.min(t.len()));
-        (g, h)
-    }
-
     fn parts(&mut self) -> Parts<'_> {
         let a = self.config.azimuth_bins as usize;
         let n = 2 * a * (self.range_bins + 1);
@@ -370,7 +361,7 @@ impl<B: AsRef<[f32]> + AsMut<[f32]>> PolarGrid<B> {
         let (pairs, rest) = b.split_at_mut(n.min(b.len()));
         let (passing, rest) = rest.split_at_mut(a.min(rest.len()));
         let (steepest, rest) = rest.split_at_mut(a.min(rest.len()));
-        let (g, h) = rest.split_at(a.min(rest.len()));
+        let (g, h) = rest.split_at_mut(a.min(rest.len()));
         Parts {
             pairs,
             passing,
