@@ -8,7 +8,7 @@
 //! so a killed run resumes where it stopped.
 
 use crate::groundtruth::{GtBuilder, LabelledScan, ScanCache};
-use crate::io::{write_atomic, write_npy_f32, write_npy_u8};
+use crate::io::{write_atomic, write_npy_f32, write_npy_u8, ArrayFormat};
 use crate::kitti::Sequence;
 use crate::mapper::{build_lut, Mapper, SharedLut};
 use crate::report::{histogram, ClassHistogram};
@@ -45,6 +45,8 @@ pub struct DatasetOptions {
     pub png: bool,
     /// Process shard K of N (1-based K): a contiguous, deterministic 1/N of all scans.
     pub shard: Option<(usize, usize)>,
+    /// Write arrays as compressed `.npz` instead of `.npy`.
+    pub compress: bool,
 }
 
 /// The settings a dataset was generated with; a rerun into the same output must match them.
@@ -66,6 +68,20 @@ pub struct Settings {
     pub grid: String,
     /// Whether PNGs are written.
     pub png: bool,
+    /// Whether arrays are compressed `.npz` (absent in datasets written before the option).
+    #[serde(default)]
+    pub compress: bool,
+}
+
+impl Settings {
+    /// The format of the dataset's arrays.
+    pub fn array_format(&self) -> ArrayFormat {
+        if self.compress {
+            ArrayFormat::Npz
+        } else {
+            ArrayFormat::Npy
+        }
+    }
 }
 
 /// What was generated for one scan.
@@ -162,6 +178,7 @@ pub fn run(opts: &DatasetOptions, progress: &dyn Fn(u64) -> ProgressBar) -> Resu
             .map_or("default".to_string(), |p| p.display().to_string()),
         grid: format!("{ROWS} rows x {COLS} cols, 0.1 m cells, row-major"),
         png: opts.png,
+        compress: opts.compress,
     };
     check_settings(&opts.out, &settings)?;
 
@@ -257,7 +274,7 @@ pub fn run(opts: &DatasetOptions, progress: &dyn Fn(u64) -> ProgressBar) -> Resu
                                 w.cache = ScanCache::default();
                                 w.cache_seq = Some(s);
                             }
-                            out.push(process(opts, &seqs[s], p, w)?);
+                            out.push(process(opts, &settings, &seqs[s], p, w)?);
                             pb.inc(1);
                         }
                         Ok(out)
@@ -294,9 +311,16 @@ pub fn run(opts: &DatasetOptions, progress: &dyn Fn(u64) -> ProgressBar) -> Resu
     })
 }
 
-fn process(opts: &DatasetOptions, seq: &Sequence, p: usize, w: &mut Worker) -> Result<ScanRecord> {
+fn process(
+    opts: &DatasetOptions,
+    settings: &Settings,
+    seq: &Sequence,
+    p: usize,
+    w: &mut Worker,
+) -> Result<ScanRecord> {
     let files = &seq.scans[p];
     let idx = files.index;
+    let ext = settings.array_format().ext();
     let labelled: Option<std::sync::Arc<LabelledScan>> = match files.labels {
         Some(_) => Some(w.cache.get(seq, p)?),
         None => None,
@@ -314,7 +338,7 @@ fn process(opts: &DatasetOptions, seq: &Sequence, p: usize, w: &mut Worker) -> R
     let stats = w.mapper.compute(&points);
     let layers = w.mapper.layers();
     write_npy_f32(
-        &file(&opts.out, &seq.name, "layers", idx, "npy"),
+        &file(&opts.out, &seq.name, "layers", idx, ext),
         &[LAYER_COUNT as u64, ROWS as u64, COLS as u64],
         layers.as_slice(),
     )?;
@@ -339,7 +363,7 @@ fn process(opts: &DatasetOptions, seq: &Sequence, p: usize, w: &mut Worker) -> R
     if let Some(scan) = &labelled {
         w.gt.sparse(scan, &mut w.grid)?;
         write_npy_u8(
-            &file(&opts.out, &seq.name, "sparse_gt", idx, "npy"),
+            &file(&opts.out, &seq.name, "sparse_gt", idx, ext),
             &shape,
             &w.grid,
         )?;
@@ -356,7 +380,7 @@ fn process(opts: &DatasetOptions, seq: &Sequence, p: usize, w: &mut Worker) -> R
         if opts.dense {
             let d = w.gt.dense(seq, p, &mut w.cache, &mut w.grid)?;
             write_npy_u8(
-                &file(&opts.out, &seq.name, "dense_gt", idx, "npy"),
+                &file(&opts.out, &seq.name, "dense_gt", idx, ext),
                 &shape,
                 &w.grid,
             )?;

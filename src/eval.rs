@@ -2,13 +2,13 @@
 //! over all scans, per-class IoU and mIoU (Sparse Eval; Dense Eval when the layers say what each
 //! scan observed).
 
-use crate::io::{read_grid_u8, read_layers_f32};
+use crate::io::{find_array, read_grid_u8, read_layers_f32, ArrayFormat};
 use anyhow::{bail, Context, Result};
 use gridcore::{ConfusionMatrix, GridLayers};
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 
-/// The `.npy` files under `dir`, as paths relative to it, sorted.
+/// The array files (`.npy` and `.npz`) under `dir`, as paths relative to it, sorted.
 pub fn npy_files(dir: &Path) -> Result<Vec<PathBuf>> {
     fn walk(base: &Path, dir: &Path, out: &mut Vec<PathBuf>) -> Result<()> {
         for e in
@@ -19,7 +19,7 @@ pub fn npy_files(dir: &Path) -> Result<Vec<PathBuf>> {
                 .path();
             if path.is_dir() {
                 walk(base, &path, out)?;
-            } else if path.extension().is_some_and(|x| x == "npy") {
+            } else if ArrayFormat::of(&path).is_some() {
                 out.push(path.strip_prefix(base).unwrap_or(&path).to_path_buf());
             }
         }
@@ -33,7 +33,8 @@ pub fn npy_files(dir: &Path) -> Result<Vec<PathBuf>> {
 
 /// Evaluates every ground-truth file under `gt` against the file of the same relative path
 /// under `pred`; with `observed_from`, skips cells each scan did not observe (layers file of
-/// the same relative path). Returns the matrix and the number of scans.
+/// the same relative path). Paths match without their extension: a `.npy` prediction serves a
+/// `.npz` ground truth and the other way round. Returns the matrix and the number of scans.
 pub fn evaluate(
     pred: &Path,
     gt: &Path,
@@ -45,8 +46,8 @@ pub fn evaluate(
     }
     let missing: Vec<String> = files
         .iter()
-        .filter(|f| !pred.join(f).exists())
-        .map(|f| pred.join(f).display().to_string())
+        .filter(|f| find_array(pred, f).is_none())
+        .map(|f| pred.join(f).with_extension("npy").display().to_string())
         .collect();
     if !missing.is_empty() {
         let more = if missing.len() > 3 {
@@ -64,11 +65,18 @@ pub fn evaluate(
         .par_iter()
         .map(|f| -> Result<ConfusionMatrix> {
             let g = read_grid_u8(&gt.join(f))?;
-            let p = read_grid_u8(&pred.join(f))?;
+            let pf = find_array(pred, f)
+                .with_context(|| format!("{}: prediction disappeared", pred.join(f).display()))?;
+            let p = read_grid_u8(&pf)?;
             let mut m = ConfusionMatrix::new();
             match observed_from {
                 Some(dir) => {
-                    let lp = dir.join(f);
+                    let lp = find_array(dir, f).with_context(|| {
+                        format!(
+                            "{}: layers file missing (.npy or .npz)",
+                            dir.join(f).with_extension("npy").display()
+                        )
+                    })?;
                     let l = read_layers_f32(&lp)?;
                     let layers = GridLayers::new(&l)
                         .map_err(|e| anyhow::anyhow!("{}: {e}", lp.display()))?;

@@ -39,7 +39,11 @@ enum Cmd {
         #[command(flatten)]
         map: MapArgs,
     },
-    /// Write a synthetic SemanticKITTI sequence: OUT/sequences/00/{velodyne,labels,poses.txt,calib.txt,times.txt}.
+    /// Write a synthetic SemanticKITTI sequence: OUT/sequences/NN/{velodyne,labels,poses.txt,calib.txt,times.txt}.
+    ///
+    /// The seed draws the street (road width, parking lanes, sidewalks, verge, cross streets,
+    /// density of trees, parking and other ground) and everything on it: simulate several
+    /// seeds as several sequences for a training set, and a seed not among them to test on.
     Simulate {
         /// Output root (a SemanticKITTI dataset root).
         #[arg(long)]
@@ -50,6 +54,9 @@ enum Cmd {
         /// Seed: the same seed gives the same files.
         #[arg(long, default_value_t = 1)]
         seed: u64,
+        /// Sequence number: writes OUT/sequences/NN (two digits, e.g. 8 -> 08).
+        #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u32).range(0..100))]
+        sequence: u32,
     },
     /// Compute the grid map of one scan; write it as float32 .npy of shape (5, 501, 1001).
     Layers {
@@ -69,7 +76,7 @@ enum Cmd {
     ///
     /// Writes OUT/sequences/SS/{layers,sparse_gt,dense_gt,png,stats}/NNNNNN.*: layers float32
     /// (5, 501, 1001); ground truth uint8 (501, 1001), 255 = unlabeled, classes as in `semgrid
-    /// eval`. Scans already done (their stats file exists) are skipped, so a rerun resumes.
+    /// eval`; .npy, or .npz with --compress. Scans already done (their stats file exists) are skipped, so a rerun resumes.
     /// OUT/settings.json records the settings; a rerun with other settings is refused.
     Dataset {
         /// SemanticKITTI root (holding sequences/SS/velodyne, labels, poses.txt, calib.txt).
@@ -99,6 +106,11 @@ enum Cmd {
         /// cluster array jobs; the shards' manifests merge into OUT/manifest.json.
         #[arg(long, value_parser = parse_shard)]
         shard: Option<(usize, usize)>,
+        /// Write the arrays compressed, as .npz (zip, deflate level 1; ~6x smaller) instead of
+        /// .npy. NumPy reads them as they are (`np.load(f)["arr_0"]`); `semgrid eval`, the
+        /// training package and `predict` read either format.
+        #[arg(long)]
+        compress: bool,
         #[command(flatten)]
         map: MapArgs,
     },
@@ -260,8 +272,13 @@ fn run(cli: Cli) -> Result<()> {
             seed,
             map,
         } => demo(&out, scans, seed, map),
-        Cmd::Simulate { out, scans, seed } => {
-            let s = simulate_with_bar(&out, scans, seed)?;
+        Cmd::Simulate {
+            out,
+            scans,
+            seed,
+            sequence,
+        } => {
+            let s = simulate_with_bar(&out, scans, seed, sequence)?;
             let mean = s.points.iter().sum::<usize>() / s.points.len().max(1);
             println!(
                 "wrote {} scans ({} points per scan on average) to {}",
@@ -368,6 +385,7 @@ fn run(cli: Cli) -> Result<()> {
             jobs,
             png,
             shard,
+            compress,
             map,
         } => {
             map.config()?;
@@ -383,6 +401,7 @@ fn run(cli: Cli) -> Result<()> {
                 jobs,
                 png,
                 shard,
+                compress,
             })
         }
         Cmd::Encode {
@@ -531,6 +550,7 @@ fn bench_dataset(scans: usize) -> Result<()> {
             jobs: Some(jobs),
             png: false,
             shard: None,
+            compress: false,
         };
         let s = semgrid::dataset::run(&opts, &|_| ProgressBar::hidden())?;
         let agg = s.merged.aggregated_scans();
@@ -649,11 +669,17 @@ fn bar(n: u64, what: &str) -> ProgressBar {
 }
 
 /// Simulates a sequence of `scans` scans into `out` with a progress bar.
-fn simulate_with_bar(out: &Path, scans: usize, seed: u64) -> Result<semgrid::simulate::SimSummary> {
+fn simulate_with_bar(
+    out: &Path,
+    scans: usize,
+    seed: u64,
+    sequence: u32,
+) -> Result<semgrid::simulate::SimSummary> {
     let pb = bar(scans as u64, "simulating");
     let cfg = SimConfig {
         scans,
         seed,
+        sequence,
         ..SimConfig::default()
     };
     let sim = simulate(out, &cfg, &|| pb.inc(1))?;
@@ -667,7 +693,7 @@ fn demo(out: &Path, scans: usize, seed: u64, map: MapArgs) -> Result<()> {
     }
     map.config()?;
     let sim_root = out.join("sim");
-    let sim = simulate_with_bar(&sim_root, scans, seed)?;
+    let sim = simulate_with_bar(&sim_root, scans, seed, 0)?;
     println!(
         "simulated {} scans of SemanticKITTI sequence 00 into {}",
         scans,
@@ -686,6 +712,7 @@ fn demo(out: &Path, scans: usize, seed: u64, map: MapArgs) -> Result<()> {
         jobs: None,
         png: true,
         shard: None,
+        compress: false,
     })?;
     let png = data.join("sequences/00/png");
     println!(

@@ -5,7 +5,10 @@
 //! raised sidewalks, terrain and other-ground patches, buildings with gaps, fences, poles,
 //! traffic signs, trees (trunk + crown), bushes, parked cars, trucks and bicycles, standing
 //! people, and moving cars, cyclists and pedestrians (SemanticKITTI moving labels 252-254,
-//! one instance id per object for the whole sequence).
+//! one instance id per object for the whole sequence). The seed also draws the street's
+//! [`Layout`]: road width, parking lanes or none, sidewalk and verge widths, building setback,
+//! cross streets, and how dense vegetation, parking and other ground are, so that different
+//! seeds give different streets, not one street with other objects.
 
 use crate::io::write_atomic;
 use anyhow::{Context, Result};
@@ -48,6 +51,8 @@ pub struct SimConfig {
     pub seed: u64,
     /// Ego speed [m/s].
     pub ego_speed: f64,
+    /// Sequence number: the files go to `sequences/NN` (two digits).
+    pub sequence: u32,
 }
 
 impl Default for SimConfig {
@@ -56,7 +61,114 @@ impl Default for SimConfig {
             scans: 10,
             seed: 1,
             ego_speed: 8.0,
+            sequence: 0,
         }
+    }
+}
+
+/// The street's cross-section and what is along it, drawn from the seed. Widths [m].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Layout {
+    /// Half the road's width (the road spans |y| < this).
+    pub road_half_width: f64,
+    /// Width of the parking lane beside the road on each side (0: none).
+    pub parking_width: f64,
+    /// Width of the raised sidewalk.
+    pub sidewalk_width: f64,
+    /// Height of the sidewalk's kerb.
+    pub kerb_height: f64,
+    /// Width of the verge (terrain / other ground) between sidewalk and buildings.
+    pub verge_width: f64,
+    /// World x of the centres of the cross streets.
+    pub cross_streets: [f64; 4],
+    /// Number of cross streets in use (the first ones of `cross_streets`).
+    pub cross_street_count: usize,
+    /// Half the width of a cross street's road.
+    pub cross_half_width: f64,
+    /// Mean spacing of street trees.
+    pub tree_spacing: f64,
+    /// Probability that a gap between buildings holds a bush (else a fence).
+    pub bush_share: f64,
+    /// Share of the verge that is other ground (driveways, gravel) rather than terrain.
+    pub other_ground_share: f64,
+    /// Mean gap between parked vehicles.
+    pub parking_gap: f64,
+}
+
+impl Layout {
+    /// Draws the layout of the street of `seed`, with cross streets in world x in
+    /// `[x_from, x_to]`.
+    pub fn generate(seed: u64, x_from: f64, x_to: f64) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5EED_1A70_u64);
+        let road_half_width = rng.random_range(3.4..7.6);
+        let parking_width = if rng.random_bool(0.25) {
+            0.0
+        } else {
+            rng.random_range(2.0..2.6)
+        };
+        let sidewalk_width = rng.random_range(1.6..4.0);
+        let kerb_height = rng.random_range(0.08..0.16);
+        let verge_width = rng.random_range(0.5..6.0);
+        let mut cross_streets = [0.0; 4];
+        let mut cross_street_count = 0;
+        // Cross streets every 50 to 130 m, the first one within reach of the start.
+        let mut x = x_from + rng.random_range(60.0..150.0);
+        while x < x_to && cross_street_count < cross_streets.len() {
+            cross_streets[cross_street_count] = x;
+            cross_street_count += 1;
+            x += rng.random_range(50.0..130.0);
+        }
+        Self {
+            road_half_width,
+            parking_width,
+            sidewalk_width,
+            kerb_height,
+            verge_width,
+            cross_streets,
+            cross_street_count,
+            cross_half_width: rng.random_range(3.0..5.5),
+            tree_spacing: rng.random_range(7.0..26.0),
+            bush_share: rng.random_range(0.2..0.8),
+            other_ground_share: rng.random_range(0.05..0.35),
+            parking_gap: rng.random_range(1.0..12.0),
+        }
+    }
+
+    /// Where the parking lane (or, without one, the road) ends.
+    fn kerb_y(&self) -> f64 {
+        self.road_half_width + self.parking_width
+    }
+
+    /// Where the sidewalk ends.
+    fn sidewalk_outer_y(&self) -> f64 {
+        self.kerb_y() + self.sidewalk_width
+    }
+
+    /// Where the building fronts are.
+    pub fn building_y(&self) -> f64 {
+        self.sidewalk_outer_y() + self.verge_width
+    }
+
+    /// The lateral position of the ego lane's centre (right-hand traffic).
+    pub fn ego_lane_y(&self) -> f64 {
+        -self.road_half_width / 2.0
+    }
+
+    /// Distance along x from `x` to the nearest cross street's centre line.
+    fn cross_distance(&self, x: f64) -> f64 {
+        self.cross_streets[..self.cross_street_count]
+            .iter()
+            .map(|c| (x - c).abs())
+            .fold(f64::INFINITY, f64::min)
+    }
+
+    /// Whether world x `[x0, x1]` overlaps a cross street with its sidewalks (where no
+    /// building, fence, parked car or tree stands).
+    fn crosses_street(&self, x0: f64, x1: f64) -> bool {
+        let half = self.cross_half_width + self.sidewalk_width;
+        self.cross_streets[..self.cross_street_count]
+            .iter()
+            .any(|c| x1 > c - half && x0 < c + half)
     }
 }
 
@@ -68,7 +180,6 @@ const MAX_RANGE: f64 = 120.0;
 const MIN_RANGE: f64 = 0.9;
 const RANGE_NOISE_M: f64 = 0.02;
 const DROPOUT: f64 = 0.015;
-const EGO_LANE_Y: f64 = -2.75;
 const SCAN_PERIOD_S: f64 = 0.1;
 
 /// KITTI odometry sequence 00 calibration: camera projections and velodyne-to-camera `Tr`.
@@ -229,261 +340,395 @@ impl Object {
     }
 }
 
-/// The procedural street.
-struct Scene {
-    objects: Vec<Object>,
+/// What the ground is at one place.
+#[derive(Clone, Copy, Debug)]
+struct Ground {
+    /// SemanticKITTI raw label.
+    label: u16,
+    /// Surface height [m] above the road.
+    height: f64,
+    /// Remission.
+    intensity: f64,
 }
 
-/// Ground class and height [m] at world `(x, y)`.
-fn ground_at(x: f64, y: f64) -> (u16, f64, f64) {
-    let ay = y.abs();
-    if ay < 5.5 {
-        let centre_dash = ay < 0.08 && x.rem_euclid(6.0) < 3.0;
-        let edge_line = (5.2..5.35).contains(&ay);
-        if centre_dash || edge_line {
-            (label::LANE_MARKING, 0.0, 0.7)
-        } else {
-            (label::ROAD, 0.0, 0.22)
+impl Layout {
+    /// The ground at world `(x, y)`.
+    fn ground_at(&self, x: f64, y: f64) -> Ground {
+        let g = |label, height, intensity| Ground {
+            label,
+            height,
+            intensity,
+        };
+        let ay = y.abs();
+        let dx = self.cross_distance(x);
+        let outside_road = ay >= self.road_half_width;
+        if outside_road && dx < self.cross_half_width {
+            // The cross street's road, joining the main road.
+            return g(label::ROAD, 0.0, 0.22);
         }
-    } else if ay < 7.5 {
-        (label::PARKING, 0.0, 0.25)
-    } else if ay < 10.0 {
-        (label::SIDEWALK, 0.12, 0.3)
-    } else {
-        // Patches of other ground (driveways, gravel) in the terrain strip.
-        let patch = (x + if y > 0.0 { 7.0 } else { 0.0 }).rem_euclid(37.0) < 6.0;
-        if patch {
-            (label::OTHER_GROUND, 0.05, 0.28)
+        if outside_road && dx < self.cross_half_width + self.sidewalk_width {
+            return g(label::SIDEWALK, self.kerb_height, 0.3);
+        }
+        if ay < self.road_half_width {
+            let centre_dash = ay < 0.08 && x.rem_euclid(6.0) < 3.0;
+            let edge_line = (self.road_half_width - 0.3..self.road_half_width - 0.15).contains(&ay);
+            if (centre_dash || edge_line) && dx >= self.cross_half_width {
+                g(label::LANE_MARKING, 0.0, 0.7)
+            } else {
+                g(label::ROAD, 0.0, 0.22)
+            }
+        } else if ay < self.kerb_y() {
+            g(label::PARKING, 0.0, 0.25)
+        } else if ay < self.sidewalk_outer_y() {
+            g(label::SIDEWALK, self.kerb_height, 0.3)
         } else {
-            (label::TERRAIN, 0.05, 0.32)
+            // Patches of other ground (driveways, gravel) in the verge and beyond.
+            let period = 37.0;
+            let patch = (x + if y > 0.0 { 7.0 } else { 0.0 }).rem_euclid(period)
+                < period * self.other_ground_share;
+            if patch {
+                g(label::OTHER_GROUND, 0.05, 0.28)
+            } else {
+                g(label::TERRAIN, 0.05, 0.32)
+            }
         }
     }
 }
 
-impl Scene {
-    fn generate(seed: u64, x_from: f64, x_to: f64) -> Self {
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let mut objects = Vec::new();
-        let mut next_instance = 1u16;
-        let mut inst = || {
-            let i = next_instance;
-            next_instance = next_instance.wrapping_add(1).max(1);
-            i
-        };
-        let stuff = |shape, label, intensity| Object {
+/// The procedural street.
+struct Scene {
+    layout: Layout,
+    objects: Vec<Object>,
+}
+
+/// Builds a scene's objects: one method per kind of thing along the street, all drawing from
+/// one random stream so that a seed gives one scene.
+struct SceneBuilder {
+    layout: Layout,
+    rng: ChaCha8Rng,
+    objects: Vec<Object>,
+    next_instance: u16,
+    x_from: f64,
+    x_to: f64,
+}
+
+impl SceneBuilder {
+    fn instance(&mut self) -> u16 {
+        let i = self.next_instance;
+        self.next_instance = self.next_instance.wrapping_add(1).max(1);
+        i
+    }
+
+    /// A static object without an instance (stuff classes).
+    fn stuff(&mut self, shape: Shape, label: u16, intensity: f64) {
+        self.objects.push(Object {
             shape,
             label,
             instance: 0,
             intensity,
             vx: 0.0,
-        };
-        for side in [-1.0f64, 1.0] {
-            // Buildings with gaps; the gaps hold fences, bushes and terrain.
-            let mut x = x_from;
-            while x < x_to {
-                let len = rng.random_range(10.0..30.0);
-                let depth = rng.random_range(8.0..15.0);
-                let height = rng.random_range(6.0..20.0);
-                let y0 = side * 13.0;
-                let y1 = side * (13.0 + depth);
-                objects.push(stuff(
+        });
+    }
+
+    /// A thing with its own instance id, moving along x at `vx` [m/s].
+    fn thing(&mut self, shape: Shape, label: u16, intensity: f64, vx: f64) {
+        let instance = self.instance();
+        self.objects.push(Object {
+            shape,
+            label,
+            instance,
+            intensity,
+            vx,
+        });
+    }
+
+    /// Buildings with gaps behind the verge; the gaps hold fences or bushes. None stands on a
+    /// cross street.
+    fn buildings(&mut self, side: f64) {
+        let front = self.layout.building_y();
+        let mut x = self.x_from;
+        while x < self.x_to {
+            let len = self.rng.random_range(10.0..30.0);
+            let depth = self.rng.random_range(8.0..15.0);
+            let height = self.rng.random_range(6.0..20.0);
+            let intensity = self.rng.random_range(0.15..0.4);
+            if !self.layout.crosses_street(x, x + len) {
+                let (y0, y1) = (side * front, side * (front + depth));
+                self.stuff(
                     Shape::Box {
                         min: [x, y0.min(y1), 0.0],
                         max: [x + len, y0.max(y1), height],
                     },
                     label::BUILDING,
-                    rng.random_range(0.15..0.4),
-                ));
-                x += len;
-                let gap = rng.random_range(3.0..12.0);
-                if rng.random_bool(0.5) {
-                    objects.push(stuff(
-                        Shape::Box {
-                            min: [x, side * 12.8 - 0.03, 0.0],
-                            max: [x + gap, side * 12.8 + 0.03, rng.random_range(1.0..2.0)],
-                        },
-                        label::FENCE,
-                        0.3,
-                    ));
-                } else {
-                    let r = rng.random_range(0.6..1.4);
-                    objects.push(stuff(
+                    intensity,
+                );
+            }
+            x += len;
+            let gap = self.rng.random_range(3.0..12.0);
+            let bush = self.rng.random_bool(self.layout.bush_share);
+            let fence_h = self.rng.random_range(1.0..2.0);
+            let r: f64 = self.rng.random_range(0.6..1.4);
+            if !self.layout.crosses_street(x, x + gap) {
+                let y = side * (front - 0.2);
+                if bush {
+                    self.stuff(
                         Shape::Ellipsoid {
-                            c: [x + gap / 2.0, side * 11.5, r * 0.6],
+                            c: [x + gap / 2.0, side * (front - r.min(front - 0.5)), r * 0.6],
                             r: [r * 1.5, r, r * 0.8],
                         },
                         label::VEGETATION,
                         0.2,
-                    ));
-                }
-                x += gap;
-            }
-            // Poles with some traffic signs, trees, along the sidewalk.
-            let mut x = x_from + rng.random_range(0.0..10.0);
-            while x < x_to {
-                let h = rng.random_range(5.0..7.0);
-                objects.push(stuff(
-                    Shape::Cylinder {
-                        c: [x, side * 7.9],
-                        r: 0.08,
-                        z0: 0.0,
-                        z1: h,
-                    },
-                    label::POLE,
-                    0.35,
-                ));
-                if rng.random_bool(0.5) {
-                    objects.push(stuff(
+                    );
+                } else {
+                    self.stuff(
                         Shape::Box {
-                            min: [x - 0.02, side * 7.9 - 0.35, 2.2],
-                            max: [x + 0.02, side * 7.9 + 0.35, 2.9],
+                            min: [x, y - 0.03, 0.0],
+                            max: [x + gap, y + 0.03, fence_h],
                         },
-                        label::TRAFFIC_SIGN,
-                        0.92,
-                    ));
+                        label::FENCE,
+                        0.3,
+                    );
                 }
-                x += rng.random_range(18.0..30.0);
             }
-            let mut x = x_from + rng.random_range(0.0..8.0);
-            while x < x_to {
-                let trunk_h = rng.random_range(2.2..3.5);
-                let r = rng.random_range(0.12..0.25);
-                objects.push(stuff(
+            x += gap;
+        }
+    }
+
+    /// Poles near the kerb, half of them with a traffic sign.
+    fn poles(&mut self, side: f64) {
+        let y = side * (self.layout.kerb_y() + 0.4);
+        let mut x = self.x_from + self.rng.random_range(0.0..10.0);
+        while x < self.x_to {
+            let h = self.rng.random_range(5.0..7.0);
+            let sign = self.rng.random_bool(0.5);
+            self.stuff(
+                Shape::Cylinder {
+                    c: [x, y],
+                    r: 0.08,
+                    z0: 0.0,
+                    z1: h,
+                },
+                label::POLE,
+                0.35,
+            );
+            if sign {
+                self.stuff(
+                    Shape::Box {
+                        min: [x - 0.02, y - 0.35, 2.2],
+                        max: [x + 0.02, y + 0.35, 2.9],
+                    },
+                    label::TRAFFIC_SIGN,
+                    0.92,
+                );
+            }
+            x += self.rng.random_range(18.0..30.0);
+        }
+    }
+
+    /// Street trees (trunk and crown) on the sidewalk, or in the verge where it is wide.
+    fn trees(&mut self, side: f64) {
+        let l = self.layout;
+        let y = if l.verge_width > 2.5 {
+            side * (l.sidewalk_outer_y() + l.verge_width / 2.0)
+        } else {
+            side * (l.kerb_y() + l.sidewalk_width * 0.6)
+        };
+        let mut x = self.x_from + self.rng.random_range(0.0..8.0);
+        while x < self.x_to {
+            let trunk_h = self.rng.random_range(2.2..3.5);
+            let r = self.rng.random_range(0.12..0.25);
+            let cr = self.rng.random_range(1.5..2.6);
+            if !l.crosses_street(x - 1.0, x + 1.0) {
+                self.stuff(
                     Shape::Cylinder {
-                        c: [x, side * 9.4],
+                        c: [x, y],
                         r,
                         z0: 0.0,
                         z1: trunk_h + 0.5,
                     },
                     label::TRUNK,
                     0.25,
-                ));
-                let cr = rng.random_range(1.5..2.6);
-                objects.push(stuff(
+                );
+                self.stuff(
                     Shape::Ellipsoid {
-                        c: [x, side * 9.4, trunk_h + cr * 0.8],
+                        c: [x, y, trunk_h + cr * 0.8],
                         r: [cr, cr, cr * 0.9],
                     },
                     label::VEGETATION,
                     0.18,
-                ));
-                x += rng.random_range(9.0..16.0);
+                );
             }
-            // Parked vehicles in the parking lane, now and then a bicycle by the kerb.
-            let mut x = x_from + rng.random_range(0.0..5.0);
-            while x < x_to {
-                let truck = rng.random_bool(0.15);
-                let (len, w, h, lab) = if truck {
-                    (7.5, 2.4, 3.2, label::TRUCK)
-                } else {
-                    (4.4, 1.8, 1.5, label::CAR)
-                };
-                let yc = side * 6.5;
-                objects.push(Object {
-                    shape: Shape::Box {
+            let spacing = l.tree_spacing;
+            x += self.rng.random_range(spacing * 0.6..spacing * 1.4);
+        }
+    }
+
+    /// Parked cars and trucks in the parking lane (none without one), now and then a bicycle
+    /// by the kerb.
+    fn parked_vehicles(&mut self, side: f64) {
+        let l = self.layout;
+        if l.parking_width == 0.0 {
+            return;
+        }
+        let mut x = self.x_from + self.rng.random_range(0.0..5.0);
+        while x < self.x_to {
+            let truck = self.rng.random_bool(0.15);
+            let (len, w, h, lab) = if truck {
+                (7.5, 2.4, 3.2, label::TRUCK)
+            } else {
+                (4.4, 1.8, 1.5, label::CAR)
+            };
+            let yc = side * (l.road_half_width + l.parking_width / 2.0 + 0.1);
+            let intensity = self.rng.random_range(0.05..0.6);
+            if !l.crosses_street(x, x + len) {
+                self.thing(
+                    Shape::Box {
                         min: [x, yc - w / 2.0, 0.15],
                         max: [x + len, yc + w / 2.0, h],
                     },
-                    label: lab,
-                    instance: inst(),
-                    intensity: rng.random_range(0.05..0.6),
-                    vx: 0.0,
-                });
-                x += len + rng.random_range(1.0..9.0);
-                if rng.random_bool(0.15) {
-                    objects.push(Object {
-                        shape: Shape::Box {
-                            min: [x, side * 7.6 - 0.3, 0.12],
-                            max: [x + 1.7, side * 7.6 + 0.3, 1.1],
+                    lab,
+                    intensity,
+                    0.0,
+                );
+            }
+            x += len
+                + self
+                    .rng
+                    .random_range(l.parking_gap * 0.2..l.parking_gap * 1.8);
+            if self.rng.random_bool(0.15) {
+                let yb = side * (l.kerb_y() + 0.4);
+                if !l.crosses_street(x, x + 1.7) {
+                    self.thing(
+                        Shape::Box {
+                            min: [x, yb - 0.3, l.kerb_height],
+                            max: [x + 1.7, yb + 0.3, 1.1],
                         },
-                        label: label::BICYCLE,
-                        instance: inst(),
-                        intensity: 0.3,
-                        vx: 0.0,
-                    });
-                    x += 2.5;
+                        label::BICYCLE,
+                        0.3,
+                        0.0,
+                    );
                 }
-            }
-            // People: some standing, some walking along the sidewalk.
-            let mut x = x_from + rng.random_range(0.0..6.0);
-            while x < x_to {
-                let walking = rng.random_bool(0.6);
-                let yc = side * rng.random_range(8.3..9.6);
-                objects.push(Object {
-                    shape: Shape::Cylinder {
-                        c: [x, yc],
-                        r: 0.25,
-                        z0: 0.12,
-                        z1: rng.random_range(1.55..1.9),
-                    },
-                    label: if walking {
-                        label::MOVING_PERSON
-                    } else {
-                        label::PERSON
-                    },
-                    instance: inst(),
-                    intensity: 0.22,
-                    vx: if walking {
-                        side * rng.random_range(1.0..1.6)
-                    } else {
-                        0.0
-                    },
-                });
-                x += rng.random_range(6.0..20.0);
-            }
-            // Cyclists by the road edge.
-            let mut x = x_from + rng.random_range(0.0..20.0);
-            while x < x_to {
-                let yc = side * 4.6;
-                objects.push(Object {
-                    shape: Shape::Box {
-                        min: [x, yc - 0.3, 0.0],
-                        max: [x + 1.8, yc + 0.3, 1.75],
-                    },
-                    label: label::MOVING_BICYCLIST,
-                    instance: inst(),
-                    intensity: 0.3,
-                    vx: -side * rng.random_range(3.5..6.0),
-                });
-                x += rng.random_range(25.0..60.0);
-            }
-            // Moving cars: oncoming on the left lane, same direction on the ego lane (ahead of
-            // or behind the ego car, never overlapping it).
-            let mut x = x_from + rng.random_range(0.0..15.0);
-            while x < x_to {
-                let lane_y = if side > 0.0 { 2.75 } else { EGO_LANE_Y };
-                let ego_lane = side < 0.0;
-                if ego_lane && (-12.0..25.0).contains(&x) {
-                    x = 25.0;
-                }
-                let speed = if ego_lane {
-                    8.0
-                } else {
-                    -rng.random_range(6.0..13.0)
-                };
-                objects.push(Object {
-                    shape: Shape::Box {
-                        min: [x, lane_y - 0.9, 0.15],
-                        max: [x + 4.4, lane_y + 0.9, 1.5],
-                    },
-                    label: label::MOVING_CAR,
-                    instance: inst(),
-                    intensity: rng.random_range(0.05..0.7),
-                    vx: speed,
-                });
-                x += rng.random_range(20.0..45.0);
+                x += 2.5;
             }
         }
-        Scene { objects }
+    }
+
+    /// People on the sidewalk: some standing, some walking along it.
+    fn people(&mut self, side: f64) {
+        let l = self.layout;
+        let (y_in, y_out) = (l.kerb_y() + 0.7, l.sidewalk_outer_y() - 0.3);
+        let mut x = self.x_from + self.rng.random_range(0.0..6.0);
+        while x < self.x_to {
+            let walking = self.rng.random_bool(0.6);
+            let yc = side * self.rng.random_range(y_in.min(y_out - 0.01)..y_out);
+            let z1 = self.rng.random_range(1.55..1.9);
+            let vx = if walking {
+                side * self.rng.random_range(1.0..1.6)
+            } else {
+                0.0
+            };
+            let lab = if walking {
+                label::MOVING_PERSON
+            } else {
+                label::PERSON
+            };
+            self.thing(
+                Shape::Cylinder {
+                    c: [x, yc],
+                    r: 0.25,
+                    z0: l.kerb_height,
+                    z1,
+                },
+                lab,
+                0.22,
+                vx,
+            );
+            x += self.rng.random_range(6.0..20.0);
+        }
+    }
+
+    /// Cyclists by the road edge, riding on the right.
+    fn cyclists(&mut self, side: f64) {
+        let yc = side * (self.layout.road_half_width - 0.9);
+        let mut x = self.x_from + self.rng.random_range(0.0..20.0);
+        while x < self.x_to {
+            let vx = -side * self.rng.random_range(3.5..6.0);
+            self.thing(
+                Shape::Box {
+                    min: [x, yc - 0.3, 0.0],
+                    max: [x + 1.8, yc + 0.3, 1.75],
+                },
+                label::MOVING_BICYCLIST,
+                0.3,
+                vx,
+            );
+            x += self.rng.random_range(25.0..60.0);
+        }
+    }
+
+    /// Moving cars: oncoming on the left lane, same direction on the ego lane (ahead of or
+    /// behind the ego car, never overlapping it).
+    fn moving_cars(&mut self, side: f64) {
+        let lane_y = side * self.layout.road_half_width / 2.0;
+        let ego_lane = side < 0.0;
+        let mut x = self.x_from + self.rng.random_range(0.0..15.0);
+        while x < self.x_to {
+            if ego_lane && (-12.0..25.0).contains(&x) {
+                x = 25.0;
+            }
+            let speed = if ego_lane {
+                8.0
+            } else {
+                -self.rng.random_range(6.0..13.0)
+            };
+            let intensity = self.rng.random_range(0.05..0.7);
+            self.thing(
+                Shape::Box {
+                    min: [x, lane_y - 0.9, 0.15],
+                    max: [x + 4.4, lane_y + 0.9, 1.5],
+                },
+                label::MOVING_CAR,
+                intensity,
+                speed,
+            );
+            x += self.rng.random_range(20.0..45.0);
+        }
     }
 }
 
-/// Ego pose at scan `k`: world position of the sensor and yaw [rad].
-fn ego_pose(cfg: &SimConfig, k: usize) -> ([f64; 3], f64) {
+impl Scene {
+    fn generate(seed: u64, x_from: f64, x_to: f64) -> Self {
+        let layout = Layout::generate(seed, x_from, x_to);
+        let mut b = SceneBuilder {
+            layout,
+            rng: ChaCha8Rng::seed_from_u64(seed),
+            objects: Vec::new(),
+            next_instance: 1,
+            x_from,
+            x_to,
+        };
+        for side in [-1.0f64, 1.0] {
+            b.buildings(side);
+            b.poles(side);
+            b.trees(side);
+            b.parked_vehicles(side);
+            b.people(side);
+            b.cyclists(side);
+            b.moving_cars(side);
+        }
+        Scene {
+            layout,
+            objects: b.objects,
+        }
+    }
+}
+
+/// Ego pose at scan `k` on a lane at `lane_y`: world position of the sensor and yaw [rad].
+fn ego_pose(cfg: &SimConfig, lane_y: f64, k: usize) -> ([f64; 3], f64) {
     let t = k as f64 * SCAN_PERIOD_S;
     let x = cfg.ego_speed * t;
     // A gentle lane-keeping wobble, so that poses carry rotations too.
-    let y = EGO_LANE_Y + 0.15 * (0.7 * t).sin();
+    let y = lane_y + 0.15 * (0.7 * t).sin();
     let yaw = 0.01 * (0.7 * t).cos();
     ([x, y, SENSOR_HEIGHT], yaw)
 }
@@ -504,7 +749,7 @@ fn elevations() -> [f64; BEAMS] {
 /// Points (KITTI `.bin` bytes) and labels (`.label` bytes) of scan `k`.
 fn scan(scene: &Scene, cfg: &SimConfig, k: usize) -> (Vec<u8>, Vec<u8>) {
     let time = k as f64 * SCAN_PERIOD_S;
-    let (pos, yaw) = ego_pose(cfg, k);
+    let (pos, yaw) = ego_pose(cfg, scene.layout.ego_lane_y(), k);
     let rot = Rotation3::from_axis_angle(&Vector3::z_axis(), yaw);
     let inv = rot.inverse();
     let elev = elevations();
@@ -573,16 +818,14 @@ fn scan(scene: &Scene, cfg: &SimConfig, k: usize) -> (Vec<u8>, Vec<u8>) {
             // Ground: try the plane of the zone the z = 0 hit falls in.
             if d[2] < 0.0 {
                 let mut s = -pos[2] / d[2];
-                let (mut lab, h, mut inten) = ground_at(pos[0] + s * d[0], pos[1] + s * d[1]);
-                if h != 0.0 {
-                    s = (h - pos[2]) / d[2];
-                    let g = ground_at(pos[0] + s * d[0], pos[1] + s * d[1]);
-                    lab = g.0;
-                    inten = g.2;
+                let mut g = scene.layout.ground_at(pos[0] + s * d[0], pos[1] + s * d[1]);
+                if g.height != 0.0 {
+                    s = (g.height - pos[2]) / d[2];
+                    g = scene.layout.ground_at(pos[0] + s * d[0], pos[1] + s * d[1]);
                 }
                 if s < best {
                     best = s;
-                    hit = Some((lab, 0, inten));
+                    hit = Some((g.label, 0, g.intensity));
                 }
             }
             let Some((lab, instance, inten)) = hit else {
@@ -632,8 +875,9 @@ fn scene_for(cfg: &SimConfig) -> Scene {
 
 /// Velodyne pose of scan `k` relative to scan 0 (4 x 4).
 pub fn velodyne_pose(cfg: &SimConfig, k: usize) -> Matrix4<f64> {
+    // The lane's lateral offset cancels in the relative pose.
     let world = |k| {
-        let (p, yaw) = ego_pose(cfg, k);
+        let (p, yaw) = ego_pose(cfg, 0.0, k);
         let mut m = Rotation3::from_axis_angle(&Vector3::z_axis(), yaw).to_homogeneous();
         m[(0, 3)] = p[0];
         m[(1, 3)] = p[1];
@@ -670,17 +914,17 @@ fn fmt_row(m: &Matrix4<f64>) -> String {
 /// What a simulation wrote.
 #[derive(Debug)]
 pub struct SimSummary {
-    /// The sequence directory (`OUT/sequences/00`).
+    /// The sequence directory (`OUT/sequences/NN`).
     pub sequence_dir: PathBuf,
     /// Points per scan.
     pub points: Vec<usize>,
 }
 
-/// Writes a sequence `00` of `cfg.scans` scans under `out/sequences/00/` (velodyne, labels,
+/// Writes sequence `cfg.sequence` of `cfg.scans` scans under `out/sequences/NN/` (velodyne, labels,
 /// poses.txt in the left-camera frame, calib.txt, times.txt), scans in parallel; `progress` is
 /// called once per finished scan.
 pub fn simulate(out: &Path, cfg: &SimConfig, progress: &(dyn Fn() + Sync)) -> Result<SimSummary> {
-    let seq = out.join("sequences").join("00");
+    let seq = out.join("sequences").join(format!("{:02}", cfg.sequence));
     let velo = seq.join("velodyne");
     let labels = seq.join("labels");
     for d in [&velo, &labels] {

@@ -327,6 +327,62 @@ fn dataset_writes_every_output_and_a_manifest() {
     assert_eq!(manifest["scans"][0]["aggregated_scans"], 6);
 }
 
+/// The one `.npy` inside an `.npz`, as bytes; fails unless the archive holds exactly
+/// `arr_0.npy`.
+fn npz_member(path: &Path) -> Vec<u8> {
+    let mut zip = zip::ZipArchive::new(std::fs::File::open(path).unwrap()).unwrap();
+    assert_eq!(zip.len(), 1, "{}", path.display());
+    let mut entry = zip.by_index(0).unwrap();
+    assert_eq!(entry.name().unwrap(), "arr_0.npy");
+    let mut bytes = Vec::new();
+    std::io::Read::read_to_end(&mut entry, &mut bytes).unwrap();
+    bytes
+}
+
+#[test]
+fn compressed_dataset_holds_the_same_arrays_and_eval_reads_it() {
+    let (t, root, plain) = dataset_fixture();
+    let packed = t.path().join("packed");
+    ok(&[
+        "dataset",
+        s(root),
+        "-o",
+        s(&packed),
+        "--dense",
+        "--jobs",
+        "2",
+        "--compress",
+    ]);
+    let (a, b) = (plain.join("sequences/00"), packed.join("sequences/00"));
+    for what in ["layers", "sparse_gt", "dense_gt"] {
+        for k in 0..6 {
+            let npy = a.join(format!("{what}/{k:06}.npy"));
+            let npz = b.join(format!("{what}/{k:06}.npz"));
+            assert!(!b.join(format!("{what}/{k:06}.npy")).exists());
+            assert_eq!(npz_member(&npz), std::fs::read(&npy).unwrap(), "{what} {k}");
+            let (zs, ns) = (
+                std::fs::metadata(&npz).unwrap().len(),
+                std::fs::metadata(&npy).unwrap().len(),
+            );
+            assert!(zs * 3 < ns, "{what} {k}: {zs} vs {ns} bytes");
+        }
+    }
+    // .npy predictions against .npz ground truth, Dense Eval through .npz layers.
+    let report = ok(&[
+        "eval",
+        "--pred",
+        s(&a.join("dense_gt")),
+        "--gt",
+        s(&b.join("dense_gt")),
+        "--observed-from",
+        s(&b.join("layers")),
+    ]);
+    assert!(report.contains("mIoU 1.000 over"), "{report}");
+    // Rerunning into a dataset made without --compress is refused (other settings).
+    let err = fails(&["dataset", s(root), "-o", s(plain), "--dense", "--compress"]);
+    assert!(err.contains("other settings"), "{err}");
+}
+
 #[test]
 fn eval_of_ground_truth_against_itself_and_a_shifted_copy() {
     let (t, _, out) = dataset_fixture();

@@ -22,7 +22,11 @@ fn fixture() -> &'static Fixture {
         let dir = tempfile::tempdir().unwrap();
         let cfg = semgrid::simulate::SimConfig {
             scans: SCANS,
-            seed: 11,
+            // A street with building fronts ~11-16 m from the sensor. Seed 11 draws a narrow
+            // one (fronts at 7.8 m), seen at such grazing angles that scans 0 and 11 see
+            // different parts of the fronts: 0.846 overlap with the right poses, against 0.94-0.96
+            // for seeds 12-14, so the pose-chain test below measured visibility, not poses.
+            seed: 12,
             ..Default::default()
         };
         semgrid::simulate::simulate(dir.path(), &cfg, &|| {}).unwrap();
