@@ -1,0 +1,147 @@
+"""``python -m semgrid_train``: train, export, predict, bench-loader."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from .model import BACKBONES
+from .train import DEFAULT_TRAIN, DEFAULT_VAL
+
+
+def crop_arg(s: str):
+    try:
+        h, w = (int(v) for v in s.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{s!r}: expected HxW, e.g. 256x512") from None
+    if not (0 < h <= 501 and 0 < w <= 1001):
+        raise argparse.ArgumentTypeError(f"{s!r}: crop must fit the 501 x 1001 grid")
+    return (h, w)
+
+
+def seqs_arg(s: str):
+    out = [v.strip() for v in s.split(",") if v.strip()]
+    return [v.zfill(2) if v.isdigit() else v for v in out]
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m semgrid_train", description=(
+        "Train semgrid's DeepLabV3 models on datasets written by `semgrid dataset`, export them as "
+        "contract-v1 ONNX files, and predict semantic grids with them."))
+    sub = p.add_subparsers(dest="cmd", required=True)
+
+    t = sub.add_parser("train", help="train a model on a semgrid dataset", description=(
+        "Train DeepLabV3 on a dataset written by `semgrid dataset` (its manifest.json lists the scans). "
+        "Writes RUN/config.json, RUN/metrics.csv (validation IoU per class every --val-every iterations; "
+        "TensorBoard logs in RUN/tensorboard when tensorboard is installed), RUN/checkpoint.pt (latest, "
+        "with the full config) and RUN/best.pt (best validation mIoU). Several GPUs or nodes: start it "
+        "with torchrun, e.g. `torchrun --nproc_per_node 4 -m semgrid_train train ...` (DDP; "
+        "--batch-size is per process)."))
+    t.add_argument("--data", required=True, help="dataset root (holding manifest.json)")
+    t.add_argument("--backbone", choices=BACKBONES, required=True,
+                   help="m3l: MobileNetV3-Large (torchvision); x41 / x65: Xception-41 / -65 (timm)")
+    t.add_argument("--inputs", choices=("i", "id", "ido"), required=True,
+                   help="i: intensity; id: + min/max detected height; ido: + observability, min observed height")
+    t.add_argument("--out", required=True, help="run directory")
+    t.add_argument("--gt", choices=("sparse", "dense"), default="sparse",
+                   help="ground truth to train on (default sparse, as the paper; dense needs a --dense dataset)")
+    t.add_argument("--train-sequences", type=seqs_arg, default=DEFAULT_TRAIN,
+                   help="comma-separated (default 00-07,09,10)")
+    t.add_argument("--val-sequences", type=seqs_arg, default=DEFAULT_VAL,
+                   help="comma-separated (default 08; empty for none)")
+    t.add_argument("--iterations", type=int, help="training iterations (default 20000; with --resume: the new total)")
+    t.add_argument("--batch-size", type=int, help="per process (default 4 for m3l, 2 for Xception)")
+    t.add_argument("--optimizer", choices=("sgd", "adamw"), default="sgd")
+    t.add_argument("--lr", type=float, help="base learning rate (default 0.01 for sgd, 0.001 for adamw)")
+    t.add_argument("--momentum", type=float, default=0.9)
+    t.add_argument("--weight-decay", type=float, default=4e-5)
+    t.add_argument("--schedule", choices=("poly", "cosine", "constant"), default="poly",
+                   help="after --warmup iterations of linear warm-up (default poly, power 0.9)")
+    t.add_argument("--warmup", type=int, default=100)
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--crop", type=crop_arg, help="train on random HxW crops (default: full 501x1001 grids)")
+    t.add_argument("--class-weights", choices=("none", "inv-sqrt", "inv"), default="none",
+                   help="loss weights from the training split's label distribution in the manifest "
+                        "(inv-sqrt: 1/sqrt(frequency)), for rare classes such as person and rider")
+    t.add_argument("--width", type=float, default=1.0, help="m3l width multiplier (default 1.0)")
+    t.add_argument("--aspp-channels", type=int, default=256, help="ASPP channels (default 256)")
+    t.add_argument("--pretrained", help="local file of ImageNet weights for the backbone (width 1); "
+                                        "nothing is downloaded; without it the backbone is random")
+    t.add_argument("--workers", type=int, help="loader worker processes (default: cores - 1, at most 8)")
+    t.add_argument("--device", default="auto", help="auto (CUDA if available), cuda or cpu")
+    t.add_argument("--threads", type=int, default=0,
+                   help="CPU threads per process (0: torch's default). Training is reproducible for a "
+                        "seed only with the same thread count")
+    t.add_argument("--amp", action=argparse.BooleanOptionalAction, default=True,
+                   help="mixed precision on CUDA (default on; ignored on CPU)")
+    t.add_argument("--val-every", type=int, default=500, help="validate (and log) every K iterations")
+    t.add_argument("--checkpoint-every", type=int, default=500)
+    t.add_argument("--stats-scans", type=int, default=500,
+                   help="scans (evenly spread over the training split) for the normalisation statistics")
+    t.add_argument("--resume", action="store_true", help="continue RUN/checkpoint.pt")
+
+    e = sub.add_parser("export", help="export a checkpoint as a contract-v1 ONNX file", description=(
+        "Export a checkpoint as a contract-v1 ONNX file, then check it with onnxruntime against PyTorch on "
+        "random input and, with --check-data, on a real scan; prints the max abs logit error and fails above "
+        "--tolerance. The file is written only when every check passes."))
+    e.add_argument("checkpoint")
+    e.add_argument("-o", "--out", required=True, help="the .onnx file")
+    e.add_argument("--check-data", help="dataset root whose first scan of the validation sequences is "
+                                        "the real check input (default: the checkpoint's dataset, if present)")
+    e.add_argument("--tolerance", type=float, default=1e-3)
+    e.add_argument("--opset", type=int, default=18)
+    e.add_argument("--name", help="semgrid.backbone value (default: the checkpoint's backbone)")
+
+    r = sub.add_parser("predict", help="predict semantic grids with an ONNX model", description=(
+        "Predict the semantic grid of every layers file (.npy or .npz) under LAYERS_DIR with a contract-v1 "
+        "ONNX model; write uint8 (501, 1001) .npy files with the same relative names under PRED_DIR, "
+        "which `semgrid eval --pred PRED_DIR --gt ...` scores. The normalisation comes from the model "
+        "file only. Existing predictions are kept (a rerun resumes); each file is written atomically."))
+    r.add_argument("model")
+    r.add_argument("layers_dir")
+    r.add_argument("-o", "--out", required=True)
+    r.add_argument("--batch-size", type=int, default=1)
+    r.add_argument("--provider", default="cpu", choices=("cpu", "cuda"))
+    r.add_argument("--threads", type=int, default=0, help="intra-op threads (0: onnxruntime's default)")
+
+    b = sub.add_parser("bench-loader", help="training loader throughput, samples per second")
+    b.add_argument("--data", required=True)
+    b.add_argument("--inputs", choices=("i", "id", "ido"), default="ido")
+    b.add_argument("--sequences", type=seqs_arg, default=DEFAULT_TRAIN)
+    b.add_argument("--workers", type=int)
+    b.add_argument("--batch-size", type=int, default=4)
+    b.add_argument("--batches", type=int, default=20)
+    b.add_argument("--crop", type=crop_arg)
+    return p
+
+
+def main(argv=None) -> int:
+    args = parser().parse_args(argv)
+    from .data import DataError
+    from .contract import ContractError
+
+    try:
+        if args.cmd == "train":
+            from .train import run
+
+            print(run(args))
+        elif args.cmd == "export":
+            from .export import export
+
+            export(args)
+        elif args.cmd == "predict":
+            from .predict import predict_dir
+
+            predict_dir(args)
+        elif args.cmd == "bench-loader":
+            from .bench import bench_loader
+
+            bench_loader(args)
+    except (DataError, ContractError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

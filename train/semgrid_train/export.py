@@ -1,0 +1,134 @@
+"""Export a checkpoint as a contract-v1 ONNX file and check it against PyTorch."""
+
+from __future__ import annotations
+
+import logging
+import os
+import sys
+import tempfile
+import warnings
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .contract import COLS, INPUT_NAME, INPUT_SETS, NUM_CLASSES, OUTPUT_NAME, ROWS, check_file, check_session, metadata
+from .data import DataError, GridDataset, Manifest
+from .model import build_model
+from .train import load_checkpoint
+
+log = logging.getLogger("semgrid_train")
+
+
+def model_from_checkpoint(state: dict):
+    cfg = state["config"]
+    model = build_model(cfg["backbone"], len(INPUT_SETS[cfg["inputs"]]), cfg["width"], cfg["aspp_channels"])
+    model.load_state_dict(state["model"])
+    return model.eval()
+
+
+def training_record(state: dict) -> dict:
+    """What ``semgrid.training`` records: the dataset, iterations, seed, settings, versions."""
+    cfg = state["config"]
+    keys = ("gt", "batch_size", "optimizer", "lr", "momentum", "weight_decay", "schedule", "warmup", "crop",
+            "class_weights", "class_weight_values", "width", "aspp_channels", "pretrained", "amp", "threads")
+    return {"dataset": cfg["dataset"], "iterations": state["iteration"], "planned_iterations": cfg["iterations"],
+            "seed": cfg["seed"], "settings": {k: cfg.get(k) for k in keys},
+            "tool_versions": cfg["tool_versions"]}
+
+
+def write_onnx(model, channels: int, path: Path, meta: dict, opset: int) -> None:
+    """Exports ``model`` (N dynamic) to ``path`` and stores ``meta`` as metadata_props."""
+    import onnx
+
+    x = torch.zeros(1, channels, ROWS, COLS)
+    # The TorchScript-based exporter: it needs no onnxscript and gives plain ONNX ops for these
+    # models; torch announces that it will go, which is not news to a user of this command.
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", category=DeprecationWarning)
+        torch.onnx.export(model, (x,), str(path), input_names=[INPUT_NAME], output_names=[OUTPUT_NAME],
+                          dynamic_axes={INPUT_NAME: {0: "N"}, OUTPUT_NAME: {0: "N"}}, opset_version=opset,
+                          dynamo=False)
+    m = onnx.load(str(path))
+    # The tracer leaves the cropped output's sizes symbolic; they are the contract's, fixed by the
+    # model's crop (and checked on onnxruntime's real output in `compare`).
+    out_dims = m.graph.output[0].type.tensor_type.shape.dim
+    for d, v in zip(out_dims[1:], (NUM_CLASSES, ROWS, COLS)):
+        d.Clear()
+        d.dim_value = v
+    out_dims[0].Clear()
+    out_dims[0].dim_param = "N"
+    del m.metadata_props[:]
+    for k, v in meta.items():
+        p = m.metadata_props.add()
+        p.key, p.value = k, v
+    onnx.save(m, str(path))
+
+
+def compare(model, session, x: np.ndarray) -> float:
+    """Max abs difference of the logits of PyTorch and onnxruntime on ``x``."""
+    with torch.no_grad():
+        ref = model(torch.from_numpy(x)).numpy()
+    got = session.run([OUTPUT_NAME], {INPUT_NAME: x})[0]
+    if got.shape != (x.shape[0], NUM_CLASSES, ROWS, COLS):
+        raise SystemExit(f"error: onnxruntime returned logits of shape {got.shape} for input {x.shape}")
+    return float(np.abs(ref - got).max())
+
+
+def real_input(state: dict, check_data: str | None, channels, spec) -> tuple[np.ndarray, str] | None:
+    root = check_data or state["config"]["data"]
+    try:
+        m = Manifest.read(root)
+        seqs = state["config"]["val_sequences"] or state["config"]["train_sequences"]
+        seqs = [s for s in seqs if s in m.sequences()] or m.sequences()
+        samples = m.samples(seqs, None)
+    except DataError as e:
+        if check_data:
+            raise
+        log.warning("no real check input (%s); checking on random input only", e)
+        return None
+    if not samples:
+        return None
+    ds = GridDataset(samples[:1], channels, spec)
+    x, _ = ds[0]
+    return x.numpy()[None], str(samples[0].layers)
+
+
+def export(args) -> None:
+    import onnxruntime as ort
+
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    state = load_checkpoint(args.checkpoint)
+    cfg = state["config"]
+    channels = INPUT_SETS[cfg["inputs"]]
+    model = model_from_checkpoint(state)
+    meta = metadata(args.name or cfg["backbone"], channels, cfg["normalisation"], training_record(state))
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp_name = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".part", dir=out.parent)
+    os.close(fd)
+    tmp = Path(tmp_name)
+    try:
+        write_onnx(model, len(channels), tmp, meta, args.opset)
+        check_file(tmp)
+        session = ort.InferenceSession(str(tmp), providers=["CPUExecutionProvider"])
+        contract = check_session(session)
+        rng = np.random.default_rng(0)
+        errors = {"random": compare(model, session, rng.standard_normal((2, len(channels), ROWS, COLS), dtype=np.float32))}
+        real = real_input(state, args.check_data, channels, contract.normalisation)
+        if real is not None:
+            errors[f"real ({real[1]})"] = compare(model, session, real[0])
+        for what, err in errors.items():
+            print(f"max abs logit error, {what} input: {err:.3e}")
+        worst = max(errors.values())
+        if not worst <= args.tolerance:
+            print(f"error: max abs logit error {worst:.3e} exceeds --tolerance {args.tolerance:g}; "
+                  f"{out} not written", file=sys.stderr)
+            raise SystemExit(1)
+        tmp.chmod(0o644)
+        os.replace(tmp, out)
+    finally:
+        tmp.unlink(missing_ok=True)
+    size = out.stat().st_size
+    print(f"wrote {out} ({size / 1e6:.2f} MB): backbone {meta['semgrid.backbone']}, inputs {meta['semgrid.inputs']}, "
+          f"{state['iteration']} iterations")

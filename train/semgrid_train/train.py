@@ -1,0 +1,397 @@
+"""Training: DeepLabV3 on a ``semgrid dataset``, with validation IoU, checkpoints and resume;
+one process, or several through ``torchrun`` (DistributedDataParallel), mixed precision on CUDA.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import logging
+import math
+import os
+import platform
+import random
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from . import __version__
+from .contract import CLASS_NAMES, IGNORE, INPUT_SETS
+from .data import GridDataset, Manifest, class_weights, default_workers
+from .metrics import IoU
+from .model import build_model
+from .normalise import StatsAccumulator
+
+
+def load_checkpoint(path) -> dict:
+    """A checkpoint written by :func:`run` (tensors and plain data only: loaded with
+    ``weights_only``; ``TorchVersion`` strings of older runs are allowed)."""
+    from torch.torch_version import TorchVersion
+
+    try:
+        with torch.serialization.safe_globals([TorchVersion]):
+            return torch.load(path, map_location="cpu", weights_only=True)
+    except FileNotFoundError:
+        from .data import DataError
+
+        raise DataError(f"{path}: missing") from None
+
+log = logging.getLogger("semgrid_train")
+
+DEFAULT_TRAIN = ["00", "01", "02", "03", "04", "05", "06", "07", "09", "10"]
+DEFAULT_VAL = ["08"]
+DEFAULT_BATCH = {"m3l": 4, "x41": 2, "x65": 2}
+
+
+def masked_cross_entropy(logits: torch.Tensor, target: torch.Tensor, weights: torch.Tensor | None = None):
+    """Cross-entropy over the labelled cells (target != 255), summed (each cell's term times its
+    class's weight, if given) and divided by the number of labelled cells; 0 (with a gradient)
+    where a batch has none."""
+    labelled = target != IGNORE
+    n = labelled.sum()
+    safe = torch.where(labelled, target, torch.zeros_like(target))
+    nll = F.cross_entropy(logits.float(), safe, reduction="none")
+    if weights is not None:
+        nll = nll * weights[safe]
+    total = (nll * labelled).sum()
+    return total / n.clamp(min=1)
+
+
+def tool_versions() -> dict:
+    import torchvision
+
+    v = {"semgrid_train": __version__, "torch": str(torch.__version__), "torchvision": str(torchvision.__version__),
+         "numpy": np.__version__, "python": platform.python_version()}
+    try:
+        import timm
+
+        v["timm"] = timm.__version__
+    except ImportError:
+        pass
+    return v
+
+
+def lr_at(cfg: dict, it: int) -> float:
+    """Learning rate at iteration ``it``: a linear warm-up, then ``poly`` (power 0.9, DeepLab's),
+    ``cosine`` or ``constant``."""
+    base, total, warm = cfg["lr"], cfg["iterations"], cfg["warmup"]
+    if it < warm:
+        return base * (it + 1) / warm
+    t = (it - warm) / max(1, total - warm)
+    if cfg["schedule"] == "poly":
+        return base * (1 - t) ** 0.9
+    if cfg["schedule"] == "cosine":
+        return base * 0.5 * (1 + math.cos(math.pi * t))
+    return base
+
+
+def make_optimizer(cfg: dict, params):
+    if cfg["optimizer"] == "sgd":
+        return torch.optim.SGD(params, lr=cfg["lr"], momentum=cfg["momentum"], weight_decay=cfg["weight_decay"])
+    if cfg["optimizer"] == "adamw":
+        return torch.optim.AdamW(params, lr=cfg["lr"], weight_decay=cfg["weight_decay"])
+    raise ValueError(f"unknown optimizer {cfg['optimizer']!r}")
+
+
+def atomic_save(obj, path: Path) -> None:
+    """Saves through a temporary file renamed into place: a kill leaves the old file or none."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.part")
+    try:
+        torch.save(obj, tmp)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def dataset_summary(manifest: Manifest, cfg: dict, train, val) -> dict:
+    return {"root": str(manifest.root), "train_sequences": cfg["train_sequences"],
+            "val_sequences": cfg["val_sequences"], "train_scans": len(train), "val_scans": len(val),
+            "ground_truth": cfg["gt"], "mode": manifest.settings.get("mode"),
+            "tool": manifest.settings.get("tool")}
+
+
+class Distributed:
+    """Rank and world size from torchrun's environment (one process when absent)."""
+
+    def __init__(self, device_arg: str):
+        self.world = int(os.environ.get("WORLD_SIZE", "1"))
+        self.rank = int(os.environ.get("RANK", "0"))
+        self.local_rank = int(os.environ.get("LOCAL_RANK", "0"))
+        if device_arg == "auto":
+            device_arg = "cuda" if torch.cuda.is_available() else "cpu"
+        if device_arg == "cuda":
+            if not torch.cuda.is_available():
+                raise SystemExit("--device cuda: no CUDA device is available")
+            self.device = torch.device("cuda", self.local_rank)
+            torch.cuda.set_device(self.device)
+        else:
+            self.device = torch.device(device_arg)
+        if self.world > 1:
+            torch.distributed.init_process_group("nccl" if self.device.type == "cuda" else "gloo")
+
+    @property
+    def main(self) -> bool:
+        return self.rank == 0
+
+    def close(self):
+        if self.world > 1:
+            torch.distributed.destroy_process_group()
+
+
+def compute_normalisation(train_samples, channels, limit: int | None, show) -> list[dict]:
+    """Per-channel statistics over the training split (every scan, or an even spread of
+    ``limit`` of them)."""
+    picks = train_samples
+    if limit and len(picks) > limit:
+        idx = np.linspace(0, len(picks) - 1, limit).round().astype(int)
+        picks = [picks[i] for i in idx]
+    ds = GridDataset(picks, channels, spec=None)
+    acc = StatsAccumulator(tuple(channels))
+    for i in show(range(len(picks)), "normalisation statistics"):
+        acc.add(ds.raw(i)[0])
+    return acc.spec()
+
+
+def validate(model, loader_ds, device, amp: bool) -> IoU:
+    iou = IoU()
+    model.eval()
+    with torch.no_grad():
+        for i in range(len(loader_ds)):
+            x, y = loader_ds[i]
+            with torch.autocast(device.type, dtype=torch.float16, enabled=amp):
+                logits = model(x[None].to(device))
+            iou.add(y.numpy(), logits.argmax(1)[0].cpu().numpy())
+    model.train()
+    return iou
+
+
+def run(args) -> Path:
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    dist = Distributed(args.device)
+    out = Path(args.out)
+    ckpt_path = out / "checkpoint.pt"
+    state = None
+    if args.resume:
+        if not ckpt_path.exists():
+            raise SystemExit(f"--resume: {ckpt_path} does not exist")
+        state = load_checkpoint(ckpt_path)
+        cfg = state["config"]
+        if args.iterations is not None:
+            cfg["iterations"] = args.iterations
+        log.info("resuming %s at iteration %d of %d", ckpt_path, state["iteration"], cfg["iterations"])
+    else:
+        if ckpt_path.exists():
+            raise SystemExit(f"{ckpt_path} exists: continue it with --resume, or choose another --out")
+        cfg = config_from_args(args)
+    manifest = Manifest.read(cfg["data"])
+    train = manifest.samples(cfg["train_sequences"], cfg["gt"])
+    val = manifest.samples(cfg["val_sequences"], cfg["gt"]) if cfg["val_sequences"] else []
+    if not train:
+        raise SystemExit(f"{cfg['data']}: no labelled scans in training sequences {cfg['train_sequences']}")
+    channels = INPUT_SETS[cfg["inputs"]]
+    show = progress_factory(dist.main)
+
+    if state is None:
+        random.seed(cfg["seed"])
+        np.random.seed(cfg["seed"])
+        torch.manual_seed(cfg["seed"])
+        cfg["normalisation"] = compute_normalisation(train, channels, cfg["stats_scans"], show)
+        cells = manifest.class_cells(cfg["train_sequences"], cfg["gt"])
+        w = class_weights(cells, cfg["class_weights"])
+        cfg["class_weight_values"] = None if w is None else [float(v) for v in w]
+        cfg["dataset"] = dataset_summary(manifest, cfg, train, val)
+        cfg["tool_versions"] = tool_versions()
+        if dist.main:
+            out.mkdir(parents=True, exist_ok=True)
+            (out / "config.json").write_text(json.dumps(cfg, indent=2) + "\n")
+    model = build_model(cfg["backbone"], len(channels), cfg["width"], cfg["aspp_channels"],
+                        None if state else cfg["pretrained"]).to(dist.device)
+    if state is not None:
+        model.load_state_dict(state["model"])
+    elif cfg["pretrained"] is None:
+        log.info("backbone %s randomly initialised (no --pretrained file given)", cfg["backbone"])
+    ddp_model = model
+    if dist.world > 1:
+        if dist.device.type == "cuda":
+            # Batches of 2-4 per GPU are too small for per-GPU batch statistics. (Same parameter
+            # names, so checkpoints load into the plain model.)
+            model = torch.nn.SyncBatchNorm.convert_sync_batchnorm(model)
+        ddp_model = torch.nn.parallel.DistributedDataParallel(
+            model, device_ids=[dist.local_rank] if dist.device.type == "cuda" else None)
+    optimizer = make_optimizer(cfg, model.parameters())
+    amp = cfg["amp"] and dist.device.type == "cuda"
+    scaler = torch.amp.GradScaler("cuda", enabled=amp)
+    start_it = 0
+    best = -1.0
+    if state is not None:
+        optimizer.load_state_dict(state["optimizer"])
+        scaler.load_state_dict(state["scaler"])
+        start_it = state["iteration"]
+        best = state.get("best_miou", -1.0)
+        torch.set_rng_state(state["torch_rng"])
+    weights = None
+    if cfg["class_weight_values"] is not None:
+        weights = torch.tensor(cfg["class_weight_values"], device=dist.device)
+
+    crop = tuple(cfg["crop"]) if cfg["crop"] else None
+    train_ds = GridDataset(train, channels, cfg["normalisation"], augment=True, crop=crop,
+                           seed=cfg["seed"], rank=dist.rank)
+    val_ds = GridDataset(val, channels, cfg["normalisation"])
+    sampler = torch.utils.data.distributed.DistributedSampler(
+        train_ds, num_replicas=dist.world, rank=dist.rank, shuffle=True, seed=cfg["seed"], drop_last=True)
+    workers = cfg["workers"]
+    loader = torch.utils.data.DataLoader(
+        train_ds, batch_size=cfg["batch_size"], sampler=sampler, num_workers=workers,
+        pin_memory=dist.device.type == "cuda", drop_last=True, persistent_workers=False,
+        prefetch_factor=2 if workers else None)
+    if len(loader) == 0:
+        raise SystemExit(f"{len(train)} training scans on {dist.world} process(es) are fewer than one batch "
+                         f"of {cfg['batch_size']}: lower --batch-size")
+
+    metrics_path = out / "metrics.csv"
+    writer = tensorboard_writer(out) if dist.main else None
+    per_epoch = len(loader)
+    epoch = start_it // per_epoch
+    it = start_it
+    from tqdm import tqdm
+
+    bar = tqdm(total=cfg["iterations"], initial=start_it, desc="training", dynamic_ncols=True, file=sys.stderr,
+               disable=not dist.main)
+    running = None
+    t0 = time.time()
+    done = it >= cfg["iterations"]
+    while not done:
+        sampler.set_epoch(epoch)
+        train_ds.set_epoch(epoch)
+        skip = it - epoch * per_epoch
+        for b, (x, y) in enumerate(loader):
+            if b < skip:
+                continue
+            for g in optimizer.param_groups:
+                g["lr"] = lr_at(cfg, it)
+            x = x.to(dist.device, non_blocking=True)
+            y = y.to(dist.device, non_blocking=True)
+            with torch.autocast(dist.device.type, dtype=torch.float16, enabled=amp):
+                logits = ddp_model(x)
+            loss = masked_cross_entropy(logits, y, weights)
+            optimizer.zero_grad(set_to_none=True)
+            scaler.scale(loss).backward()
+            scaler.step(optimizer)
+            scaler.update()
+            it += 1
+            lv = float(loss.detach())
+            running = lv if running is None else 0.95 * running + 0.05 * lv
+            bar.update(1)
+            bar.set_postfix(loss=f"{running:.4f}", lr=f"{lr_at(cfg, it - 1):.2e}")
+            last = it >= cfg["iterations"]
+            if dist.main and (it % cfg["val_every"] == 0 or last):
+                row = {"iteration": it, "loss": running, "lr": lr_at(cfg, it - 1),
+                       "seconds": round(time.time() - t0, 1)}
+                if val:
+                    iou = validate(model, val_ds, dist.device, amp)
+                    per = iou.per_class()
+                    row["miou"] = iou.mean()
+                    row.update({f"iou_{n}": per[k] for k, n in enumerate(CLASS_NAMES)})
+                    if row["miou"] > best:
+                        best = row["miou"]
+                        atomic_save({"model": model.state_dict(), "config": cfg, "iteration": it,
+                                     "best_miou": best}, out / "best.pt")
+                append_csv(metrics_path, row)
+                if writer is not None:
+                    for k, v in row.items():
+                        if k != "iteration" and v == v:
+                            writer.add_scalar(k.replace("iou_", "val_iou/"), v, it)
+                    writer.flush()
+                msg = f"iteration {it}: loss {running:.4f}"
+                if "miou" in row:
+                    msg += f", val mIoU {row['miou']:.4f} (" + ", ".join(
+                        f"{n} {row['iou_' + n]:.3f}" for n in CLASS_NAMES) + ")"
+                bar.write(msg, file=sys.stderr)
+            if dist.main and (it % cfg["checkpoint_every"] == 0 or last):
+                save_checkpoint(ckpt_path, model, optimizer, scaler, cfg, it, best)
+            if last:
+                done = True
+                break
+        epoch += 1
+    bar.close()
+    if writer is not None:
+        writer.close()
+    dist.close()
+    return ckpt_path
+
+
+def save_checkpoint(path: Path, model, optimizer, scaler, cfg, it, best):
+    """The run's state, with its full config, written atomically (a kill never leaves half a
+    checkpoint)."""
+    state = {"model": model.state_dict(), "optimizer": optimizer.state_dict(), "scaler": scaler.state_dict(),
+             "config": cfg, "iteration": it, "best_miou": best, "torch_rng": torch.get_rng_state()}
+    atomic_save(state, path)
+
+
+def append_csv(path: Path, row: dict) -> None:
+    new = not path.exists()
+    with open(path, "a", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(row))
+        if new:
+            w.writeheader()
+        w.writerow(row)
+
+
+def tensorboard_writer(out: Path):
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except ImportError:
+        return None
+    return SummaryWriter(str(out / "tensorboard"))
+
+
+def progress_factory(enabled: bool):
+    """A tqdm bar over an iterable on the main process, plain iteration elsewhere."""
+    def show(iterable, desc):
+        if not enabled:
+            return iterable
+        from tqdm import tqdm
+
+        return tqdm(iterable, desc=desc, dynamic_ncols=True, file=sys.stderr)
+    return show
+
+
+def config_from_args(args) -> dict:
+    batch = args.batch_size or DEFAULT_BATCH[args.backbone]
+    if batch < 2:
+        raise SystemExit("--batch-size must be at least 2 per process: the ASPP's image-pooling branch "
+                         "normalises over the batch (one 1 x 1 value per channel and grid)")
+    return {
+        "data": str(Path(args.data).resolve()),
+        "backbone": args.backbone,
+        "inputs": args.inputs,
+        "gt": args.gt,
+        "train_sequences": args.train_sequences,
+        "val_sequences": args.val_sequences,
+        "iterations": args.iterations or 20000,
+        "batch_size": batch,
+        "optimizer": args.optimizer,
+        "lr": args.lr if args.lr is not None else (0.01 if args.optimizer == "sgd" else 1e-3),
+        "momentum": args.momentum,
+        "weight_decay": args.weight_decay,
+        "schedule": args.schedule,
+        "warmup": args.warmup,
+        "seed": args.seed,
+        "crop": list(args.crop) if args.crop else None,
+        "class_weights": args.class_weights,
+        "width": args.width,
+        "aspp_channels": args.aspp_channels,
+        "pretrained": args.pretrained,
+        "workers": args.workers if args.workers is not None else default_workers(),
+        "threads": args.threads,
+        "amp": args.amp,
+        "val_every": args.val_every,
+        "checkpoint_every": args.checkpoint_every,
+        "stats_scans": args.stats_scans,
+    }

@@ -1,0 +1,80 @@
+"""predict: ONNX predictions equal the argmax of the PyTorch logits; files semgrid eval reads;
+bad input gives an error naming the file and writes nothing."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+from conftest import REPO, semgrid
+from semgrid_train.__main__ import main, parser
+from semgrid_train.data import DataError, load_layers
+from semgrid_train.export import load_checkpoint, model_from_checkpoint
+from semgrid_train.normalise import normalise
+from semgrid_train.train import run
+
+
+@pytest.fixture(scope="module")
+def exported(tiny_dataset, tmp_path_factory):
+    d = tmp_path_factory.mktemp("model")
+    run(parser().parse_args([
+        "train", "--data", str(tiny_dataset), "--backbone", "m3l", "--inputs", "id", "--out", str(d / "run"),
+        "--width", "0.25", "--aspp-channels", "16", "--crop", "128x256", "--batch-size", "2",
+        "--train-sequences", "00", "--workers", "0", "--iterations", "5", "--device", "cpu"]))
+    assert main(["export", str(d / "run" / "checkpoint.pt"), "-o", str(d / "m.onnx")]) == 0
+    return d / "run" / "checkpoint.pt", d / "m.onnx"
+
+
+def test_predict_equals_argmax_of_pytorch_logits(exported, tiny_dataset, tmp_path):
+    ckpt, onnx_path = exported
+    layers_dir = tiny_dataset / "sequences" / "00" / "layers"
+    out = tmp_path / "pred"
+    assert main(["predict", str(onnx_path), str(layers_dir), "-o", str(out), "--batch-size", "2"]) == 0
+    state = load_checkpoint(ckpt)
+    model = model_from_checkpoint(state)
+    files = sorted(layers_dir.glob("*.npy"))
+    assert sorted(p.name for p in out.glob("*.npy")) == [f.name for f in files]
+    for f in files:
+        x = normalise(load_layers(f)[[0, 1, 2]], state["config"]["normalisation"])
+        with torch.no_grad():
+            want = model(torch.from_numpy(x)[None])[0].argmax(0).numpy().astype(np.uint8)
+        got = np.load(out / f.name)
+        assert got.dtype == np.uint8 and got.shape == (501, 1001)
+        assert (got == want).mean() >= 0.999
+    report = semgrid("eval", "--pred", out, "--gt", tiny_dataset / "sequences" / "00" / "sparse_gt")
+    assert "mIoU" in report
+
+
+def test_bad_layers_file_names_it_and_writes_nothing(exported, tmp_path):
+    _, onnx_path = exported
+    src = tmp_path / "layers"
+    src.mkdir()
+    np.save(src / "000000.npy", np.zeros((5, 501, 1001), np.float32))
+    np.save(src / "000001.npy", np.zeros((5, 500, 1001), np.float32))
+    out = tmp_path / "pred"
+    r = subprocess.run([sys.executable, "-m", "semgrid_train", "predict", str(onnx_path), str(src), "-o", str(out)],
+                       capture_output=True, text=True, cwd=REPO / "train")
+    assert r.returncode == 1
+    lines = r.stderr.strip().splitlines()
+    assert lines[-1].startswith("error:") and "000001.npy" in lines[-1] and "(5, 500, 1001)" in lines[-1]
+    assert not out.exists() or not any(out.iterdir())
+    np.save(src / "000001.npy", np.zeros((5, 501, 1001), np.float64))
+    with pytest.raises(DataError, match="dtype float64"):
+        load_layers(src / "000001.npy")
+
+
+def test_a_file_breaking_the_contract_is_refused(exported, tmp_path):
+    import onnx
+
+    _, onnx_path = exported
+    m = onnx.load(str(onnx_path))
+    keep = [p for p in m.metadata_props if p.key != "semgrid.normalisation"]
+    del m.metadata_props[:]
+    m.metadata_props.extend(keep)
+    bad = tmp_path / "bad.onnx"
+    onnx.save(m, str(bad))
+    r = subprocess.run([sys.executable, "-m", "semgrid_train", "predict", str(bad), str(tmp_path), "-o",
+                        str(tmp_path / "p")], capture_output=True, text=True, cwd=REPO / "train")
+    assert r.returncode == 1 and "semgrid.normalisation is missing" in r.stderr
