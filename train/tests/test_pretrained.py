@@ -7,14 +7,20 @@ import torch
 from semgrid_train.model import build_model
 
 
+def saved_marked(src, path):
+    """Saves ``src``'s state dict with every parameter drawn from [0.1, 0.2], a range random
+    initialisation never fills a whole tensor with."""
+    for p in src.parameters():
+        torch.nn.init.uniform_(p.data, 0.1, 0.2)
+    torch.save(src.state_dict(), path)
+    return src
+
+
 def test_torchvision_mobilenet_file(tmp_path):
     import torchvision
 
-    src = torchvision.models.mobilenet_v3_large(weights=None)
-    for p in src.parameters():
-        torch.nn.init.uniform_(p.data, 0.1, 0.2)
     path = tmp_path / "m3l.pth"
-    torch.save(src.state_dict(), path)
+    src = saved_marked(torchvision.models.mobilenet_v3_large(weights=None), path)
     model = build_model("m3l", 5, pretrained=str(path))
     got = model.backbone.state_dict()
     ref = src.state_dict()
@@ -26,11 +32,8 @@ def test_torchvision_mobilenet_file(tmp_path):
 def test_timm_xception_file(tmp_path):
     import timm
 
-    src = timm.create_model("xception41", pretrained=False)
-    for p in src.parameters():
-        torch.nn.init.uniform_(p.data, 0.1, 0.2)
     path = tmp_path / "x41.pth"
-    torch.save(src.state_dict(), path)
+    saved_marked(timm.create_model("xception41", pretrained=False), path)
     model = build_model("x41", 5, pretrained=str(path))
     got = model.backbone.state_dict()
     n_equal = sum(1 for v in got.values() if v.dtype.is_floating_point and v.numel() > 1 and
