@@ -5,15 +5,16 @@
 #   bash train/setup.sh --check   print its path if it exists, else exit 3 (creates nothing)
 #
 # The environment is a virtualenv of train/requirements.lock (every package pinned) in a
-# machine-level cache, named by the lock's hash, so that every checkout and every CI run on the
-# machine reuses it and a changed lock makes a new one:
+# machine-level cache, named by the hash of the lock's pinned lines, so that every checkout and
+# every CI run on the machine reuses it and a changed pin makes a new one:
 #   ${SEMGRID_TRAIN_CACHE:-${XDG_CACHE_HOME:-$HOME/.cache}/semgrid}/train-env-<hash>
 # Run the package with train/python (it sets PYTHONPATH to this checkout's train/):
 #   train/python -m semgrid_train --help
 set -euo pipefail
 here=$(cd "$(dirname "$0")" && pwd)
 lock="$here/requirements.lock"
-hash=$(sha256sum "$lock" | cut -c1-16)
+# Named by the pinned lines only: a changed comment reuses the environment.
+hash=$(grep -v '^#' "$lock" | sha256sum | cut -c1-16)
 base="${SEMGRID_TRAIN_CACHE:-${XDG_CACHE_HOME:-$HOME/.cache}/semgrid}"
 env="$base/train-env-$hash"
 if [ -x "$env/bin/python" ] && [ -f "$env/.semgrid-complete" ]; then

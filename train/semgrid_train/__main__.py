@@ -35,8 +35,8 @@ def parser() -> argparse.ArgumentParser:
         "Writes RUN/config.json, RUN/metrics.csv (validation IoU per class every --val-every iterations; "
         "TensorBoard logs in RUN/tensorboard when tensorboard is installed), RUN/checkpoint.pt (latest, "
         "with the full config) and RUN/best.pt (best validation mIoU). Several GPUs or nodes: start it "
-        "with torchrun, e.g. `torchrun --nproc_per_node 4 -m semgrid_train train ...` (DDP; "
-        "--batch-size is per process)."))
+        "with torchrun, e.g. `train/python -m torch.distributed.run --nproc_per_node 4 -m semgrid_train "
+        "train ...` (DistributedDataParallel; --batch-size is per process)."))
     t.add_argument("--data", required=True, help="dataset root (holding manifest.json)")
     t.add_argument("--backbone", choices=BACKBONES, required=True,
                    help="m3l: MobileNetV3-Large (torchvision); x41 / x65: Xception-41 / -65 (timm)")
