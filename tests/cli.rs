@@ -159,30 +159,55 @@ fn height_offset_shifts_heights_only() {
     let t = tempfile::tempdir().unwrap();
     let seq = simulate(&t.path().join("sim"), 1, 3);
     let scan = seq.join("velodyne/000000.bin");
-    let (a, b) = (t.path().join("a.npy"), t.path().join("b.npy"));
-    ok(&["layers", s(&scan), "-o", s(&a)]);
-    ok(&[
-        "layers",
-        s(&scan),
-        "-o",
-        s(&b),
-        "--height-offset",
-        "1.73",
-        "--mode",
-        "polar",
-    ]);
-    let (_, a) = read_npy_f32(&a);
-    let (_, b) = read_npy_f32(&b);
     let plane = 501 * 1001;
-    let lo = plane..2 * plane;
-    let mut n = 0;
-    for i in lo {
-        if a[i].is_finite() {
-            assert!((b[i] - a[i] - 1.73).abs() < 1e-5);
-            n += 1;
+    for mode in ["exact", "polar"] {
+        let (a, b) = (t.path().join("a.npy"), t.path().join("b.npy"));
+        ok(&["layers", s(&scan), "-o", s(&a), "--mode", mode]);
+        ok(&[
+            "layers",
+            s(&scan),
+            "-o",
+            s(&b),
+            "--height-offset",
+            "1.73",
+            "--mode",
+            mode,
+        ]);
+        let (_, a) = read_npy_f32(&a);
+        let (_, b) = read_npy_f32(&b);
+        // Intensity (0) and observability (3): bit for bit the same.
+        for layer in [0, 3] {
+            let r = layer * plane..(layer + 1) * plane;
+            assert!(
+                a[r.clone()]
+                    .iter()
+                    .zip(&b[r])
+                    .all(|(x, y)| x.to_bits() == y.to_bits()),
+                "{mode}: layer {layer} changed with the height offset"
+            );
+        }
+        // Heights (1, 2, 4): empty in the same cells, 1.73 m higher elsewhere.
+        for layer in [1, 2, 4] {
+            let mut n = 0;
+            for i in layer * plane..(layer + 1) * plane {
+                assert_eq!(
+                    a[i].is_nan(),
+                    b[i].is_nan(),
+                    "{mode}: layer {layer} cell {i}"
+                );
+                if a[i].is_finite() {
+                    assert!(
+                        (b[i] - a[i] - 1.73).abs() < 1e-5,
+                        "{mode}: layer {layer} cell {i}: {} vs {}",
+                        a[i],
+                        b[i]
+                    );
+                    n += 1;
+                }
+            }
+            assert!(n > 1000, "{mode}: layer {layer} has only {n} cells");
         }
     }
-    assert!(n > 1000);
 }
 
 #[test]
@@ -597,6 +622,59 @@ fn shards_merge_into_the_same_dataset_and_reruns_resume() {
     );
 }
 
+/// The 12-class id of a SemanticKITTI raw label, from the label table of the README (not
+/// gridcore's map): 255 for unlabeled and unknown labels.
+fn class_of_raw(raw: u32) -> u8 {
+    match raw & 0xFFFF {
+        10 | 13 | 16 | 18 | 20 | 252 | 256..=259 => 0,
+        30 | 254 => 1,
+        11 | 15 => 2,
+        31 | 32 | 253 | 255 => 3,
+        40 | 60 => 4,
+        48 => 5,
+        44 | 49 => 6,
+        50 => 7,
+        51 | 80 | 81 => 8,
+        70 => 9,
+        71 => 10,
+        72 => 11,
+        _ => 255,
+    }
+}
+
+/// A scan's sparse ground truth counted here from its files: each labelled point's cell by the
+/// README's formula (f64 division), per cell the class maximising weight x count (weight 5 for
+/// classes 0-3, else 1; ties to the lower id), 255 where no labelled point falls.
+fn encode_reference(scan: &Path, labels: &Path) -> Vec<u8> {
+    let pts = std::fs::read(scan).unwrap();
+    let labs = std::fs::read(labels).unwrap();
+    let f = |b: &[u8], i: usize| f32::from_le_bytes(b[i..i + 4].try_into().unwrap());
+    let mut counts: std::collections::HashMap<usize, [u64; 12]> = Default::default();
+    for (p, l) in pts.chunks_exact(16).zip(labs.chunks_exact(4)) {
+        let (x, y) = (f64::from(f(p, 0)), f64::from(f(p, 4)));
+        let class = class_of_raw(u32::from_le_bytes(l.try_into().unwrap()));
+        let (col, row) = (((x + 50.05) / 0.1).floor(), ((25.05 - y) / 0.1).floor());
+        if class == 255 || !(0.0..1001.0).contains(&col) || !(0.0..501.0).contains(&row) {
+            continue;
+        }
+        counts
+            .entry(row as usize * 1001 + col as usize)
+            .or_default()[class as usize] += 1;
+    }
+    let mut grid = vec![255u8; 501 * 1001];
+    for (cell, n) in counts {
+        let weighted = |k: usize| n[k] * if k < 4 { 5 } else { 1 };
+        grid[cell] = (0..12).fold(0, |best, k| {
+            if weighted(k) > weighted(best) {
+                k
+            } else {
+                best
+            }
+        }) as u8;
+    }
+    grid
+}
+
 #[test]
 fn dataset_input_errors_name_the_file_and_the_problem() {
     let t = tempfile::tempdir().unwrap();
@@ -664,7 +742,7 @@ fn dataset_input_errors_name_the_file_and_the_problem() {
     let labels = seq.join("labels/000000.label");
     let out = t.path().join("enc.npy");
     ok(&["encode", s(&scan), s(&labels), "-o", s(&out)]);
-    assert_eq!(read_grid(&out), read_grid(&out));
+    assert_eq!(read_grid(&out), encode_reference(&scan, &labels));
     let err = fails(&[
         "encode",
         s(&scan),
