@@ -38,7 +38,8 @@ impl ConfusionMatrix {
     }
 
     /// Adds one grid pair, skipping the cells the scan did not observe: observability 0 and no
-    /// detection (Dense Eval).
+    /// detection (Dense Eval). `gt` and `pred` must hold `CELLS` values each, as the layers do
+    /// ([`Error::LengthMismatch`] otherwise).
     pub fn add_observed(
         &mut self,
         gt: &[u8],
@@ -49,6 +50,10 @@ impl ConfusionMatrix {
         let det = layers.layer(Layer::MinDetectedHeight);
         if obs.len() != CELLS || det.len() != CELLS {
             return Err(Error::BufferTooShort);
+        }
+        // The cells are indexed into the layers: a longer grid would read past them.
+        if gt.len() != CELLS {
+            return Err(Error::LengthMismatch);
         }
         self.add_where(gt, pred, |i| obs[i] > 0.0 || !det[i].is_nan())
     }
@@ -148,5 +153,27 @@ mod tests {
         assert_eq!(m.iou(1), None);
         assert_eq!(m.miou(), Some((2.0 / 3.0 + 1.0 / 3.0 + 1.0) / 3.0));
         assert_eq!(m.add(&gt, &pred[..3]), Err(Error::LengthMismatch));
+    }
+
+    #[test]
+    fn observed_grids_of_any_other_length_are_an_error_not_a_panic() {
+        // Regression: a ground truth longer than the layers indexed past them and panicked.
+        // Nothing observed: no detection (NaN), observability 0.
+        let mut planes = std::vec![f32::NAN; crate::layers::LAYERS_LEN];
+        let obs = Layer::Observability as usize * CELLS;
+        planes[obs..obs + CELLS].fill(0.0);
+        let layers = GridLayers::new(&planes).unwrap();
+        let mut m = ConfusionMatrix::new();
+        for n in [0, 1, CELLS - 1, CELLS + 1, 2 * CELLS] {
+            let g = std::vec![0u8; n];
+            assert_eq!(
+                m.add_observed(&g, &g, &layers),
+                Err(Error::LengthMismatch),
+                "{n}"
+            );
+        }
+        let g = std::vec![0u8; CELLS];
+        assert_eq!(m.add_observed(&g, &g, &layers), Ok(()));
+        assert_eq!(m.total(), 0, "nothing observed, nothing counted");
     }
 }
