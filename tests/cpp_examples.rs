@@ -2,7 +2,8 @@
 //! built twice (plain, and with AddressSanitizer + UBSan) with -Wall -Wextra -Wpedantic
 //! -Werror, and each example runs and is compared with `semgrid layers` on the same scan.
 //! Needs cmake (and libpcl-dev, Debian's ROS 1 packages for those examples): `.ci/run` installs
-//! them; where a tool is missing the test prints a notice and skips that part.
+//! them; where a tool is missing the test prints a notice and skips that part, and under
+//! `CI=true` it fails instead.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -10,7 +11,13 @@ use std::process::{Command, Stdio};
 use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
+/// Skips a part whose tool is missing: a notice outside CI, a failure under `CI=true`, where
+/// `.ci/run` installs everything and a missing tool is a broken set-up.
 fn notice(msg: &str) {
+    assert!(
+        std::env::var("CI").as_deref() != Ok("true"),
+        "{msg} (CI=true: every dependency must be there)"
+    );
     // Straight to stderr: libtest captures only the print macros.
     let _ = writeln!(std::io::stderr(), "NOTICE: {msg}");
 }

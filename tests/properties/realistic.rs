@@ -1,6 +1,6 @@
 //! Polar against exact on realistic scans: synthetic HDL-64E scans (always) and the real KITTI
-//! scans in `../shared/data` (skipped with a notice where that folder is absent). The tolerances
-//! are the ones the README states.
+//! scans in `../shared/data` (skipped with a notice where that folder is absent, a failure
+//! under `CI=true`). The tolerances are the ones the README states.
 
 use gridcore::{Mode, StridedPoints};
 use semgrid::accuracy::{polar_error, PolarError};
@@ -59,13 +59,14 @@ fn polar_is_close_to_exact_on_synthetic_scans() {
     }
 }
 
-/// The shared real data, if this checkout has it beside it.
+/// The shared real KITTI scans (`.bin` files only), if this checkout has them beside it.
 pub fn shared_kitti_scans() -> Option<Vec<PathBuf>> {
     let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .join("../shared/data/kitti-velodyne-unlabelled-6frames/sequences/unknown/velodyne");
     let mut v: Vec<PathBuf> = std::fs::read_dir(&dir)
         .ok()?
         .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "bin"))
         .collect();
     v.sort();
     (!v.is_empty()).then_some(v)
@@ -74,6 +75,11 @@ pub fn shared_kitti_scans() -> Option<Vec<PathBuf>> {
 #[test]
 fn polar_is_close_to_exact_on_real_kitti_scans() {
     let Some(scans) = shared_kitti_scans() else {
+        // CI always has the shared data: there a missing folder is a failure.
+        assert!(
+            std::env::var("CI").as_deref() != Ok("true"),
+            "../shared/data/kitti-velodyne-unlabelled-6frames not found (CI=true)"
+        );
         // Straight to stderr: libtest captures only the print macros, and this must be seen.
         use std::io::Write;
         let _ = writeln!(
