@@ -9,7 +9,7 @@ use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 
 /// The array files (`.npy` and `.npz`) under `dir`, as paths relative to it, sorted.
-pub fn npy_files(dir: &Path) -> Result<Vec<PathBuf>> {
+pub fn array_files(dir: &Path) -> Result<Vec<PathBuf>> {
     fn walk(base: &Path, dir: &Path, out: &mut Vec<PathBuf>) -> Result<()> {
         for e in
             std::fs::read_dir(dir).with_context(|| format!("{}: cannot list", dir.display()))?
@@ -40,14 +40,17 @@ pub fn evaluate(
     gt: &Path,
     observed_from: Option<&Path>,
 ) -> Result<(ConfusionMatrix, usize)> {
-    let files = npy_files(gt)?;
+    let files = array_files(gt)?;
     if files.is_empty() {
         bail!("{}: no ground-truth .npy files", gt.display());
     }
-    let missing: Vec<String> = files
+    // Each ground truth with its prediction, looked up once.
+    let pairs: Vec<(&PathBuf, Option<PathBuf>)> =
+        files.iter().map(|f| (f, find_array(pred, f))).collect();
+    let missing: Vec<String> = pairs
         .iter()
-        .filter(|f| find_array(pred, f).is_none())
-        .map(|f| pred.join(f).with_extension("npy").display().to_string())
+        .filter(|(_, p)| p.is_none())
+        .map(|(f, _)| pred.join(f).with_extension("npy").display().to_string())
         .collect();
     if !missing.is_empty() {
         let more = if missing.len() > 3 {
@@ -61,13 +64,12 @@ pub fn evaluate(
             missing[..missing.len().min(3)].join(", ")
         );
     }
-    let matrices: Vec<ConfusionMatrix> = files
+    let matrices: Vec<ConfusionMatrix> = pairs
         .par_iter()
-        .map(|f| -> Result<ConfusionMatrix> {
+        .filter_map(|(f, pf)| pf.as_ref().map(|pf| (*f, pf)))
+        .map(|(f, pf)| -> Result<ConfusionMatrix> {
             let g = read_grid_u8(&gt.join(f))?;
-            let pf = find_array(pred, f)
-                .with_context(|| format!("{}: prediction disappeared", pred.join(f).display()))?;
-            let p = read_grid_u8(&pf)?;
+            let p = read_grid_u8(pf)?;
             let mut m = ConfusionMatrix::new();
             match observed_from {
                 Some(dir) => {

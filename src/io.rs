@@ -69,8 +69,8 @@ pub fn write_atomic(path: &Path, write: impl FnOnce(&mut dyn Write) -> Result<()
 /// array of `savez_compressed`).
 pub const NPZ_ARRAY: &str = "arr_0.npy";
 
-/// Array file formats: plain `.npy`, or `.npz` (zip, deflate level 1), about 6x smaller for
-/// layers (mostly NaN) and ground truth (mostly 255).
+/// Array file formats: plain `.npy`, or `.npz` (zip, deflate level 1): about 4x smaller for
+/// layers (mostly NaN) and 6-12x for ground truth (mostly 255).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum ArrayFormat {
     /// `.npy`.

@@ -76,7 +76,8 @@ enum Cmd {
     ///
     /// Writes OUT/sequences/SS/{layers,sparse_gt,dense_gt,png,stats}/NNNNNN.*: layers float32
     /// (5, 501, 1001); ground truth uint8 (501, 1001), 255 = unlabeled, classes as in `semgrid
-    /// eval`; .npy, or .npz with --compress. Scans already done (their stats file exists) are skipped, so a rerun resumes.
+    /// eval`; .npy, or .npz with --compress. Scans already done (their stats file exists) are
+    /// skipped, so a rerun resumes.
     /// OUT/settings.json records the settings; a rerun with other settings is refused.
     Dataset {
         /// SemanticKITTI root (holding sequences/SS/velodyne, labels, poses.txt, calib.txt).
@@ -106,7 +107,7 @@ enum Cmd {
         /// cluster array jobs; the shards' manifests merge into OUT/manifest.json.
         #[arg(long, value_parser = parse_shard)]
         shard: Option<(usize, usize)>,
-        /// Write the arrays compressed, as .npz (zip, deflate level 1; ~6x smaller) instead of
+        /// Write the arrays compressed, as .npz (zip, deflate level 1; ~4.5x smaller) instead of
         /// .npy. NumPy reads them as they are (`np.load(f)["arr_0"]`); `semgrid eval`, the
         /// training package and `predict` read either format.
         #[arg(long)]

@@ -30,8 +30,9 @@ class DataError(ValueError):
     """A dataset file is missing or not what the manifest says; the message names the file."""
 
 
-def load_array(path: Path, shape: tuple[int, ...], dtype) -> np.ndarray:
-    """Reads an ``.npy``, or the one array of an ``.npz``, and checks its shape and dtype."""
+def load_array(path: Path, shape: tuple[int, ...], dtype, mmap: bool = False) -> np.ndarray:
+    """Reads an ``.npy``, or the one array of an ``.npz``, and checks its shape and dtype.
+    With ``mmap``, an ``.npy`` is mapped rather than read (checking it reads its header only)."""
     path = Path(path)
     try:
         if path.suffix == ".npz":
@@ -40,7 +41,7 @@ def load_array(path: Path, shape: tuple[int, ...], dtype) -> np.ndarray:
                     raise DataError(f"{path}: an .npz with one array expected, found {z.files}")
                 a = z[z.files[0]]
         else:
-            a = np.load(path)
+            a = np.load(path, mmap_mode="r" if mmap else None)
     except FileNotFoundError:
         raise DataError(f"{path}: missing") from None
     except (OSError, ValueError) as e:
@@ -54,9 +55,9 @@ def load_array(path: Path, shape: tuple[int, ...], dtype) -> np.ndarray:
     return a
 
 
-def load_layers(path: Path) -> np.ndarray:
+def load_layers(path: Path, mmap: bool = False) -> np.ndarray:
     """A layers file: float32 ``(5, 501, 1001)``."""
-    return load_array(path, (len(LAYER_NAMES), ROWS, COLS), np.float32)
+    return load_array(path, (len(LAYER_NAMES), ROWS, COLS), np.float32, mmap)
 
 
 def load_grid(path: Path) -> np.ndarray:

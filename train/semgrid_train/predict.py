@@ -77,9 +77,10 @@ def predict_dir(args) -> None:
     if not files:
         raise DataError(f"{root}: no layers files (.npy or .npz)")
     todo = [f for f in files if not (out / f.with_suffix(".npy")).exists()]
-    # Read every input first, so that a bad file stops the run before anything is written.
+    # Check every input first (an .npy by its header), so that a bad file stops the run before
+    # anything is written.
     for f in todo:
-        load_layers(root / f)
+        load_layers(root / f, mmap=True)
     bs = max(1, args.batch_size)
     for i in tqdm(range(0, len(todo), bs), desc="predicting", unit="batch", file=sys.stderr):
         chunk = todo[i:i + bs]

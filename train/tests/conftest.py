@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 import os
-import shutil
 import subprocess
 from pathlib import Path
 
@@ -63,8 +62,3 @@ def tiny_dataset(tmp_path_factory) -> Path:
 def tiny_compressed(tmp_path_factory) -> Path:
     """The same sequences as `tiny_dataset`, written with --compress (.npz)."""
     return make_dataset(tmp_path_factory.mktemp("tinyz"), {"00": 5, "08": 6}, 3, compress=True, dense=True)
-
-
-def copy_tree(src: Path, dst: Path) -> Path:
-    shutil.copytree(src, dst)
-    return dst
