@@ -7,7 +7,7 @@ project(gridcore_examples LANGUAGES C CXX)
 set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
 
-find_package(gridcore 0.1 CONFIG REQUIRED)
+find_package(gridcore 0.2 CONFIG REQUIRED)
 option(GRIDCORE_EXAMPLES_SANITIZE "Build with AddressSanitizer and UBSan" OFF)
 set(strict_warnings -Wall -Wextra -Wpedantic -Werror)
 

@@ -76,12 +76,35 @@ int main() {
   std::vector<uint8_t> grid(GRIDCORE_CELLS);
   const uint32_t labels[4] = {10, 40, 40, 252};
   size_t labelled = 0;
-  expect(gridcore_encode_labels(bytes, 4, 16, 0, 4, 8, 12, nullptr, grid.data(), grid.size(), &labelled),
+  gridcore_encoder *enc = nullptr;
+  expect(gridcore_encoder_new(nullptr), GRIDCORE_STATUS_NULL_PARAMETER, "encoder: NULL out");
+  expect(gridcore_encoder_new(&enc), GRIDCORE_STATUS_OK, "encoder");
+  expect(gridcore_encoder_encode(enc, bytes, 4, 16, 0, 4, 8, 12, nullptr, grid.data(), grid.size(), &labelled),
          GRIDCORE_STATUS_NULL_PARAMETER, "encode: NULL labels");
-  expect(gridcore_encode_labels(bytes, 4, 16, 0, 4, 8, 12, labels, grid.data(), grid.size() - 1, &labelled),
+  expect(gridcore_encoder_encode(enc, bytes, 4, 16, 0, 4, 8, 12, labels, grid.data(), grid.size() - 1, &labelled),
          GRIDCORE_STATUS_BUFFER_TOO_SMALL, "encode: buffer shorter than the grid");
-  expect(gridcore_encode_labels(bytes, 4, 16, 0, 4, 8, 12, labels, grid.data(), grid.size(), &labelled), GRIDCORE_STATUS_OK, "encode");
+  expect(gridcore_encoder_encode(enc, bytes, 4, 12, 0, 4, 8, 12, labels, grid.data(), grid.size(), &labelled),
+         GRIDCORE_STATUS_INVALID_ARGUMENT, "encode: stride smaller than the fields");
+  expect(gridcore_encoder_encode(enc, bytes, std::numeric_limits<size_t>::max() / 8, 16, 0, 4, 8, 12, labels, grid.data(),
+                                 grid.size(), &labelled),
+         GRIDCORE_STATUS_SIZE_OVERFLOW, "encode: count * stride overflows");
+  expect(gridcore_encoder_encode(enc, bytes, 4, 16, 0, 4, 8, 12, labels, grid.data(), grid.size(), &labelled), GRIDCORE_STATUS_OK, "encode");
   expect_true(labelled == 2, "encode: two labelled cells (the NaN and inf points are skipped)");
+  // A NaN intensity: the layers skip the point, so label encoding must too.
+  const float nan_intensity[4] = {3, 0, -1, nan};
+  const uint32_t road[1] = {40};
+  expect(gridcore_encoder_encode(enc, reinterpret_cast<const uint8_t *>(nan_intensity), 1, 16, 0, 4, 8, 12, road, grid.data(),
+                                 grid.size(), &labelled),
+         GRIDCORE_STATUS_OK, "encode: NaN intensity");
+  expect_true(labelled == 0, "encode: a point with a NaN intensity labels no cell");
+  // The encoder is reused: an empty scan after a full one labels nothing.
+  expect(gridcore_encoder_encode(enc, nullptr, 0, 16, 0, 4, 8, 12, nullptr, grid.data(), grid.size(), &labelled), GRIDCORE_STATUS_OK,
+         "encode: empty scan");
+  expect_true(labelled == 0 && grid[0] == GRIDCORE_UNLABELED, "encode: counts cleared between calls");
+  gridcore_encoder_free(enc);
+  expect(gridcore_encoder_encode(enc, bytes, 4, 16, 0, 4, 8, 12, labels, grid.data(), grid.size(), &labelled),
+         GRIDCORE_STATUS_INVALID_HANDLE, "encode: freed encoder");
+  gridcore_encoder_free(enc);
 
   char msg[8];
   expect(gridcore_status_message(GRIDCORE_STATUS_NULL_PARAMETER, msg, sizeof msg, &n), GRIDCORE_STATUS_BUFFER_TOO_SMALL, "message: truncated");
@@ -92,11 +115,42 @@ int main() {
   gridcore_mapper_free(m);
   expect(gridcore_mapper_compute(m, bytes, 4, 16, 0, 4, 8, 12, &stats), GRIDCORE_STATUS_INVALID_HANDLE, "compute: freed handle");
   expect(gridcore_mapper_stats(m, &stats), GRIDCORE_STATUS_INVALID_HANDLE, "stats: freed handle");
-  gridcore_mapper_free(m);  // a second free is ignored
+  // The sequence that reused a freed mapper's address: free(a); b = new(); compute(a). The
+  // stale handle must not reach b, nor a second free(a) free it.
+  gridcore_mapper *b = nullptr;
+  expect(gridcore_mapper_new(GRIDCORE_MODE_EXACT, 0.0f, &b), GRIDCORE_STATUS_OK, "new b after free(a)");
+  expect_true(b != m, "b is not a's handle");
+  expect(gridcore_mapper_compute(m, bytes, 4, 16, 0, 4, 8, 12, &stats), GRIDCORE_STATUS_INVALID_HANDLE, "compute(a) after b = new()");
+  expect(gridcore_mapper_compute(b, bytes, 2, 16, 0, 4, 8, 12, &stats), GRIDCORE_STATUS_OK, "compute(b)");
+  gridcore_mapper_free(m);  // a second free is ignored: b lives on
+  gridcore_stats b_stats{};
+  expect(gridcore_mapper_stats(b, &b_stats), GRIDCORE_STATUS_OK, "stats(b) after a double free(a)");
+  expect_true(b_stats.points == 2, "b still holds its own scan");
   gridcore_mapper_free(nullptr);
   alignas(16) unsigned char fake[64] = {};
   auto *never = reinterpret_cast<gridcore_mapper *>(fake);
   expect(gridcore_mapper_layer(never, 0, out.data(), out.size(), &n), GRIDCORE_STATUS_INVALID_HANDLE, "layer: never-created handle");
+  // A handle of another kind is not a mapper.
+  gridcore_polar_table *table = nullptr;
+  expect(gridcore_polar_table_new(&table), GRIDCORE_STATUS_OK, "polar table");
+  expect(gridcore_mapper_stats(reinterpret_cast<gridcore_mapper *>(table), &stats), GRIDCORE_STATUS_INVALID_HANDLE,
+         "stats: a table handle is not a mapper");
+  expect(gridcore_mapper_new_polar(reinterpret_cast<gridcore_polar_table *>(b), 0.0f, &m), GRIDCORE_STATUS_INVALID_HANDLE,
+         "new_polar: a mapper handle is not a table");
+  expect(gridcore_mapper_new_polar(table, nan, &m), GRIDCORE_STATUS_INVALID_ARGUMENT, "new_polar: NaN height offset");
+  // Two polar mappers share the table, which may be released before them.
+  gridcore_mapper *p1 = nullptr, *p2 = nullptr;
+  expect(gridcore_mapper_new_polar(table, 0.0f, &p1), GRIDCORE_STATUS_OK, "new_polar 1");
+  expect(gridcore_mapper_new_polar(table, 1.73f, &p2), GRIDCORE_STATUS_OK, "new_polar 2");
+  gridcore_polar_table_free(table);
+  gridcore_polar_table_free(table);  // ignored
+  expect(gridcore_mapper_new_polar(table, 0.0f, &m), GRIDCORE_STATUS_INVALID_HANDLE, "new_polar: freed table");
+  expect(gridcore_mapper_compute(p1, bytes, 4, 16, 0, 4, 8, 12, &stats), GRIDCORE_STATUS_OK, "compute on a shared table after its free");
+  expect(gridcore_mapper_compute(p2, bytes, 4, 16, 0, 4, 8, 12, &stats), GRIDCORE_STATUS_OK, "compute on the second mapper");
+  expect(gridcore_mapper_layer_view(p2, 4, &view, &len), GRIDCORE_STATUS_OK, "view of polar min observed height");
+  gridcore_mapper_free(p1);
+  gridcore_mapper_free(p2);
+  gridcore_mapper_free(b);
 
   std::cout << "bad_input: " << passed << " passed, " << failed << " failed\n";
   return failed == 0 ? 0 : 1;

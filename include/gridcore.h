@@ -17,7 +17,7 @@
 /*
  Minor version of the library.
  */
-#define GRIDCORE_VERSION_MINOR 1
+#define GRIDCORE_VERSION_MINOR 2
 
 /*
  Patch version of the library.
@@ -86,7 +86,7 @@ enum gridcore_status
    */
   GRIDCORE_STATUS_BUFFER_TOO_SMALL = 3,
   /*
-   The handle was never created by this library or was already freed.
+   The handle was never created by this library, was already freed, or is of another kind.
    */
   GRIDCORE_STATUS_INVALID_HANDLE = 4,
   /*
@@ -97,16 +97,32 @@ enum gridcore_status
    A size computation overflowed (count * stride beyond the address space).
    */
   GRIDCORE_STATUS_SIZE_OVERFLOW = 6,
+  /*
+   The library could not allocate the storage of a new object (nothing was made).
+   */
+  GRIDCORE_STATUS_OUT_OF_MEMORY = 7,
 };
 #ifndef __cplusplus
 typedef uint32_t gridcore_status;
 #endif // __cplusplus
 
 /*
- A grid mapper: storage for one grid map (14 MB; 27 MB in polar mode) reused scan after
- scan. Opaque.
+ Storage for label encoding (12 MB of per-cell class counts) reused call after call. Opaque
+ handle.
+ */
+typedef struct gridcore_encoder gridcore_encoder;
+
+/*
+ A grid mapper: storage for one grid map (14 MB; 13 MB more in polar mode, plus the 8.3 MB
+ lookup table unless it shares one) reused scan after scan. Opaque handle.
  */
 typedef struct gridcore_mapper gridcore_mapper;
+
+/*
+ The polar lookup table (8.3 MB, about half a second to build), shareable read-only by any
+ number of polar mappers, also across threads. Opaque handle.
+ */
+typedef struct gridcore_polar_table gridcore_polar_table;
 
 /*
  What one scan contributed.
@@ -151,9 +167,10 @@ gridcore_status gridcore_status_message(uint32_t status, char *buf, size_t len, 
 
 /*
  Creates a mapper in `mode` (`GRIDCORE_MODE_EXACT` or `GRIDCORE_MODE_POLAR`) whose stored
- heights get `height_offset_m` added (0: sensor frame). Polar mode builds its lookup table
- here (about half a second). On success `*out` holds the handle; free it with
- `gridcore_mapper_free`.
+ heights get `height_offset_m` added (0: sensor frame). Polar mode builds a lookup table of
+ its own here (about half a second); to share one between mappers use
+ `gridcore_polar_table_new` and `gridcore_mapper_new_polar`. On success `*out` holds the
+ handle; free it with `gridcore_mapper_free`.
 
  # Safety
  `out` must be writable.
@@ -161,13 +178,38 @@ gridcore_status gridcore_status_message(uint32_t status, char *buf, size_t len, 
 gridcore_status gridcore_mapper_new(uint32_t mode, float height_offset_m, gridcore_mapper **out);
 
 /*
- Frees a mapper. NULL is fine. A handle that was never created or was already freed is
- ignored (detected, not undefined), but must not be relied on.
+ Creates a polar-mode mapper that uses `table` (made by `gridcore_polar_table_new`) instead
+ of building its own: mappers made this way share one table. The mapper keeps the table
+ alive, so `gridcore_polar_table_free` may come before the mapper's `_free`.
 
  # Safety
- `mapper` must not be in use by another thread.
+ `out` must be writable.
+ */
+gridcore_status gridcore_mapper_new_polar(const gridcore_polar_table *table,
+                                          float height_offset_m,
+                                          gridcore_mapper **out);
+
+/*
+ Frees a mapper. NULL is fine. A handle that was never created or was already freed is
+ ignored (detected, never dereferenced).
  */
 void gridcore_mapper_free(gridcore_mapper *mapper);
+
+/*
+ Builds the polar lookup table of the default polar configuration (about half a second) for
+ `gridcore_mapper_new_polar`. On success `*out` holds the handle; free it with
+ `gridcore_polar_table_free`.
+
+ # Safety
+ `out` must be writable.
+ */
+gridcore_status gridcore_polar_table_new(gridcore_polar_table **out);
+
+/*
+ Releases the caller's handle on a polar table (NULL, freed and never-created handles are
+ ignored). Mappers made from it keep using it; its memory goes with the last of them.
+ */
+void gridcore_polar_table_free(gridcore_polar_table *table);
 
 /*
  Computes the five layers of one scan of `count` points read in place from `points`: each
@@ -177,8 +219,8 @@ void gridcore_mapper_free(gridcore_mapper *mapper);
  empty layers (`points` may then be NULL). `out_stats` may be NULL.
 
  # Safety
- `mapper` must be a live handle; `points` must hold `count` records of `stride` bytes (the
- last needs only the bytes its fields use); `out_stats`, if not NULL, must be writable.
+ `points` must hold `count` records of `stride` bytes (the last needs only the bytes its
+ fields use); `out_stats`, if not NULL, must be writable.
  */
 gridcore_status gridcore_mapper_compute(gridcore_mapper *mapper,
                                         const uint8_t *points,
@@ -195,7 +237,7 @@ gridcore_status gridcore_mapper_compute(gridcore_mapper *mapper,
  `GRIDCORE_CELLS`), row-major; `*out_n` gets the number of floats written.
 
  # Safety
- `mapper` must be a live handle; `out` writable for `len` floats; `out_n` writable.
+ `out` writable for `len` floats; `out_n` writable.
  */
 gridcore_status gridcore_mapper_layer(const gridcore_mapper *mapper,
                                       uint32_t layer,
@@ -221,7 +263,7 @@ gridcore_status gridcore_mapper_layers(const gridcore_mapper *mapper,
  until the next `gridcore_mapper_compute` or `gridcore_mapper_free` on this mapper.
 
  # Safety
- `mapper` must be a live handle; `out_data` and `out_len` writable.
+ `out_data` and `out_len` writable.
  */
 gridcore_status gridcore_mapper_layer_view(const gridcore_mapper *mapper,
                                            uint32_t layer,
@@ -232,32 +274,48 @@ gridcore_status gridcore_mapper_layer_view(const gridcore_mapper *mapper,
  Copies the statistics of the last scan into `*out_stats`.
 
  # Safety
- `mapper` must be a live handle; `out_stats` writable.
+ `out_stats` writable.
  */
 gridcore_status gridcore_mapper_stats(const gridcore_mapper *mapper, gridcore_stats *out_stats);
+
+/*
+ Creates a label encoder: 12 MB of class counts, allocated here once and reused by every
+ `gridcore_encoder_encode`. Free it with `gridcore_encoder_free`.
+
+ # Safety
+ `out` must be writable.
+ */
+gridcore_status gridcore_encoder_new(gridcore_encoder **out);
+
+/*
+ Frees an encoder. NULL, freed and never-created handles are ignored.
+ */
+void gridcore_encoder_free(gridcore_encoder *encoder);
 
 /*
  Encodes a labelled scan as its sparse semantic grid: `labels[i]` is point `i`'s
  SemanticKITTI label word (semantic label in the lower 16 bits); `out` (`len` bytes, at least
  `GRIDCORE_CELLS`) gets one class id per cell (0 vehicle ... 11 terrain, 255 unlabeled), by
  the weighted majority of the cell's labelled points. `*out_labelled` gets the number of
- labelled cells. Points are read as in `gridcore_mapper_compute`.
+ labelled cells. Points are read as in `gridcore_mapper_compute`, and the points that count
+ are the same: a point with a NaN or infinite field labels no cell. Allocates nothing.
 
  # Safety
  `points` as in `gridcore_mapper_compute`; `labels` readable for `count` values; `out`
  writable for `len` bytes; `out_labelled` writable.
  */
-gridcore_status gridcore_encode_labels(const uint8_t *points,
-                                       size_t count,
-                                       size_t stride,
-                                       size_t x_offset,
-                                       size_t y_offset,
-                                       size_t z_offset,
-                                       size_t intensity_offset,
-                                       const uint32_t *labels,
-                                       uint8_t *out,
-                                       size_t len,
-                                       size_t *out_labelled);
+gridcore_status gridcore_encoder_encode(gridcore_encoder *encoder,
+                                        const uint8_t *points,
+                                        size_t count,
+                                        size_t stride,
+                                        size_t x_offset,
+                                        size_t y_offset,
+                                        size_t z_offset,
+                                        size_t intensity_offset,
+                                        const uint32_t *labels,
+                                        uint8_t *out,
+                                        size_t len,
+                                        size_t *out_labelled);
 
 #ifdef __cplusplus
 } // extern "C"

@@ -335,7 +335,10 @@ fn process(
     };
     let points = gridcore::StridedPoints::from_kitti_bytes(bytes)
         .with_context(|| format!("{}: not a KITTI scan", files.velodyne.display()))?;
-    let stats = w.mapper.compute(&points);
+    let stats = w
+        .mapper
+        .compute(&points)
+        .with_context(|| format!("{}", files.velodyne.display()))?;
     let layers = w.mapper.layers();
     write_npy_f32(
         &file(&opts.out, &seq.name, "layers", idx, ext),

@@ -9,7 +9,7 @@
 use crate::kitti::{read_labels, ScanFiles, Sequence};
 use anyhow::{anyhow, Context, Result};
 use gridcore::nalgebra::{Isometry3, Matrix3, Matrix4, Rotation3, Translation3, UnitQuaternion};
-use gridcore::{ClassCounts, LabelMap, Select, StridedPoints, CELLS, CLASS_COUNTS_LEN};
+use gridcore::{ClassCounts, LabelMap, Select, StridedPoints, CELLS};
 use std::collections::HashMap;
 use std::sync::Arc;
 
@@ -81,8 +81,7 @@ impl GtBuilder {
                 "maximum range must be a positive number of metres, got {max_range}"
             ));
         }
-        let counts = ClassCounts::new(vec![0u16; CLASS_COUNTS_LEN].into_boxed_slice())
-            .map_err(|e| anyhow!("{e}"))?;
+        let counts = ClassCounts::new_boxed().map_err(|e| anyhow!("class counts: {e}"))?;
         Ok(Self {
             counts,
             map,

@@ -298,7 +298,7 @@ fn run(cli: Cli) -> Result<()> {
             let bytes = semgrid::io::read_scan_bytes(&scan)?;
             let points = kitti_points(&bytes, &scan)?;
             let mut mapper = Mapper::new(map.mode.into(), map.config()?)?;
-            let stats = mapper.compute(&points);
+            let stats = mapper.compute(&points)?;
             write_layers(&out, &mapper)?;
             println!(
                 "{}: {} points, {} used, {} outside the grid, {} skipped (not finite) -> {}",
@@ -337,11 +337,11 @@ fn run(cli: Cli) -> Result<()> {
             let points = kitti_points(&bytes, &scan)?;
             let mode: Mode = map.mode.into();
             let mut mapper = Mapper::new(mode, map.config()?)?;
-            mapper.compute(&points);
+            mapper.compute(&points)?;
             let mut ms = Vec::with_capacity(reps.max(1));
             for _ in 0..reps.max(1) {
                 let t = Instant::now();
-                std::hint::black_box(mapper.compute(&points));
+                std::hint::black_box(mapper.compute(&points)?);
                 ms.push(t.elapsed().as_secs_f64() * 1e3);
             }
             ms.sort_by(f64::total_cmp);
@@ -572,8 +572,8 @@ fn bench_accuracy(scans: &[PathBuf]) -> Result<()> {
     for scan in scans {
         let bytes = semgrid::io::read_scan_bytes(scan)?;
         let points = kitti_points(&bytes, scan)?;
-        exact.compute(&points);
-        polar.compute(&points);
+        exact.compute(&points)?;
+        polar.compute(&points)?;
         let e = semgrid::accuracy::polar_error(&exact.layers(), &polar.layers());
         println!(
             "accuracy scan={} points={} obs_l1={:.4} mask_agreement={:.4} minh_p50_m={:.4} minh_p99_m={:.3} minh_within_2cm={:.3}",

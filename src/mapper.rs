@@ -13,10 +13,7 @@ pub type SharedLut = Arc<PolarLut<Box<[u32]>>>;
 
 /// Builds the polar lookup table for `config` (about 0.5 s in a release build).
 pub fn build_lut(config: PolarConfig) -> Result<SharedLut> {
-    let len =
-        PolarLut::<Box<[u32]>>::required_len(config).map_err(|e| anyhow!("polar table: {e}"))?;
-    let lut = PolarLut::build(vec![0u32; len].into_boxed_slice(), config)
-        .map_err(|e| anyhow!("polar table: {e}"))?;
+    let lut = PolarLut::new_boxed(config).map_err(|e| anyhow!("polar table: {e}"))?;
     Ok(Arc::new(lut))
 }
 
@@ -39,19 +36,11 @@ impl Mapper {
 
     /// A mapper for `mode` that uses the given shared table in polar mode.
     pub fn with_lut(mode: Mode, config: MapperConfig, lut: Option<SharedLut>) -> Result<Self> {
-        let inner = GridMapper::new(
-            vec![0.0f32; LAYERS_LEN].into_boxed_slice(),
-            vec![0u32; SCRATCH_LEN].into_boxed_slice(),
-            config,
-        )
-        .map_err(|e| anyhow!("mapper: {e}"))?;
+        let inner = GridMapper::new_boxed(config).map_err(|e| anyhow!("mapper: {e}"))?;
         let polar = match (mode, lut) {
             (Mode::Polar, Some(lut)) => {
-                let cfg = lut.config();
-                let len = PolarGrid::<Box<[f32]>>::required_len(cfg)
-                    .map_err(|e| anyhow!("polar grid: {e}"))?;
-                let grid = PolarGrid::new(vec![0.0f32; len].into_boxed_slice(), cfg)
-                    .map_err(|e| anyhow!("polar grid: {e}"))?;
+                let grid =
+                    PolarGrid::new_boxed(lut.config()).map_err(|e| anyhow!("polar grid: {e}"))?;
                 Some((lut, grid))
             }
             (Mode::Polar, None) => return Err(anyhow!("polar mode needs a lookup table")),
@@ -65,15 +54,14 @@ impl Mapper {
         self.mode
     }
 
-    /// Computes the layers of one scan.
-    pub fn compute(&mut self, points: &StridedPoints<'_>) -> ScanStats {
-        match &mut self.polar {
-            Some((lut, grid)) => self
-                .inner
-                .compute_polar(points, lut, grid)
-                .unwrap_or_default(),
+    /// Computes the layers of one scan. An error (which this type's own storage and table
+    /// never cause) leaves no stale layers behind being taken for this scan's: it is returned.
+    pub fn compute(&mut self, points: &StridedPoints<'_>) -> Result<ScanStats> {
+        let stats = match &mut self.polar {
+            Some((lut, grid)) => self.inner.compute_polar(points, lut, grid),
             None => self.inner.compute_exact(points),
-        }
+        };
+        stats.map_err(|e| anyhow!("{} mapper: {e}", self.mode.name()))
     }
 
     /// The layers of the last scan.

@@ -136,7 +136,8 @@ fn layers_writes_the_npy_the_library_computes() {
 
     let bytes = std::fs::read(&scan).unwrap();
     let mut m = semgrid::mapper::Mapper::new(gridcore::Mode::Exact, Default::default()).unwrap();
-    m.compute(&gridcore::StridedPoints::from_kitti_bytes(&bytes).unwrap());
+    m.compute(&gridcore::StridedPoints::from_kitti_bytes(&bytes).unwrap())
+        .unwrap();
     assert!(data
         .iter()
         .zip(m.layers().as_slice())

@@ -3,7 +3,7 @@
      the built ros1_node in BUILD/ros/gridcore_ros/. -->
 <package format="2">
   <name>gridcore_ros</name>
-  <version>0.1.0</version>
+  <version>0.2.0</version>
   <description>Example ROS 1 node of the gridcore C ABI: PointCloud2 in, grid-map layers out.</description>
   <maintainer email="noreply@example.invalid">semgrid developers</maintainer>
   <license>MIT OR Apache-2.0</license>

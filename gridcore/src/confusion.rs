@@ -72,21 +72,23 @@ impl ConfusionMatrix {
                 continue;
             }
             let g = usize::from(g);
-            match self.counts[g].get_mut(usize::from(p)) {
-                Some(c) => *c += 1,
-                None => self.unpredicted[g] += 1,
-            }
+            let c = match self.counts[g].get_mut(usize::from(p)) {
+                Some(c) => c,
+                None => &mut self.unpredicted[g],
+            };
+            *c = c.saturating_add(1);
         }
         Ok(())
     }
 
-    /// Adds another matrix.
+    /// Adds another matrix (counts saturate at `u64::MAX`: the fields are public, so any values
+    /// may arrive here).
     pub fn merge(&mut self, other: &ConfusionMatrix) {
         for g in 0..CLASSES {
             for p in 0..CLASSES {
-                self.counts[g][p] += other.counts[g][p];
+                self.counts[g][p] = self.counts[g][p].saturating_add(other.counts[g][p]);
             }
-            self.unpredicted[g] += other.unpredicted[g];
+            self.unpredicted[g] = self.unpredicted[g].saturating_add(other.unpredicted[g]);
         }
     }
 
@@ -96,22 +98,16 @@ impl ConfusionMatrix {
             return (0, 0, 0);
         }
         let tp = self.counts[k][k];
-        let fp = (0..CLASSES)
-            .filter(|&g| g != k)
-            .map(|g| self.counts[g][k])
-            .sum();
-        let fn_ = (0..CLASSES)
-            .filter(|&p| p != k)
-            .map(|p| self.counts[k][p])
-            .sum::<u64>()
-            + self.unpredicted[k];
+        let fp = sum((0..CLASSES).filter(|&g| g != k).map(|g| self.counts[g][k]));
+        let fn_ = sum((0..CLASSES).filter(|&p| p != k).map(|p| self.counts[k][p]))
+            .saturating_add(self.unpredicted[k]);
         (tp, fp, fn_)
     }
 
     /// `IoU_k = TP / (TP + FP + FN)`, or `None` when the class is absent (`TP + FP + FN = 0`).
     pub fn iou(&self, k: usize) -> Option<f64> {
         let (tp, fp, fn_) = self.tp_fp_fn(k);
-        let d = tp + fp + fn_;
+        let d = tp.saturating_add(fp).saturating_add(fn_);
         (d > 0).then(|| tp as f64 / d as f64)
     }
 
@@ -125,8 +121,18 @@ impl ConfusionMatrix {
 
     /// Labelled cells counted.
     pub fn total(&self) -> u64 {
-        self.counts.iter().flatten().sum::<u64>() + self.unpredicted.iter().sum::<u64>()
+        sum(self
+            .counts
+            .iter()
+            .flatten()
+            .chain(&self.unpredicted)
+            .copied())
     }
+}
+
+/// A saturating sum: the counts are public fields and may hold anything.
+fn sum(values: impl Iterator<Item = u64>) -> u64 {
+    values.fold(0, u64::saturating_add)
 }
 
 #[cfg(test)]

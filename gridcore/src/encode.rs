@@ -33,7 +33,8 @@ pub struct CountStats {
     pub counted: usize,
     /// Selected points that fell outside the grid after the transform.
     pub outside_grid: usize,
-    /// Points skipped: not finite, unlabeled, or not selected.
+    /// Points skipped: a coordinate or the intensity not finite (as the layers skip them),
+    /// unlabeled, or not selected.
     pub skipped: usize,
 }
 
@@ -60,6 +61,20 @@ impl<B: AsRef<[u16]> + AsMut<[u16]>> ClassCounts<B> {
         self.counts_mut().fill(0);
     }
 
+    /// Sets the counts of the given cells to zero (indices outside the grid are ignored): cheaper
+    /// than [`ClassCounts::clear`] when few cells were counted.
+    pub fn clear_cells(&mut self, cells: impl IntoIterator<Item = usize>) {
+        let counts = self.counts_mut();
+        for cell in cells {
+            let range = cell
+                .checked_mul(CLASSES)
+                .and_then(|start| counts.get_mut(start..start.checked_add(CLASSES)?));
+            if let Some(c) = range {
+                c.fill(0);
+            }
+        }
+    }
+
     /// Gives back the storage.
     pub fn into_inner(self) -> B {
         self.buf
@@ -76,13 +91,13 @@ impl<B: AsRef<[u16]> + AsMut<[u16]>> ClassCounts<B> {
             .unwrap_or(&mut [])
     }
 
-    /// The 12 counts of cell `index`.
+    /// The 12 counts of cell `index` (all zero for an index outside the grid).
     pub fn cell(&self, index: usize) -> [u16; CLASSES] {
         let mut out = [0; CLASSES];
-        if let Some(c) = self
-            .counts()
-            .get(index * CLASSES..index * CLASSES + CLASSES)
-        {
+        let counts = index
+            .checked_mul(CLASSES)
+            .and_then(|start| self.counts().get(start..start.checked_add(CLASSES)?));
+        if let Some(c) = counts {
             out.copy_from_slice(c);
         }
         out
@@ -123,7 +138,9 @@ impl<B: AsRef<[u16]> + AsMut<[u16]>> ClassCounts<B> {
                     Select::Static => !moving,
                     Select::Moving => moving,
                 };
-            if !(wanted && p.x.is_finite() && p.y.is_finite() && p.z.is_finite()) {
+            // The layers' rule for which points count (`Point::is_finite`), so that no cell gets a
+            // label that every layer shows as empty.
+            if !(wanted && p.is_finite()) {
                 stats.skipped += 1;
                 continue;
             }

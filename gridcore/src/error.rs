@@ -21,6 +21,8 @@ pub enum Error {
     /// Two inputs that must have the same length do not (points and labels, ground truth and
     /// prediction).
     LengthMismatch,
+    /// The allocator could not provide the storage (feature `alloc` only).
+    OutOfMemory,
 }
 
 impl fmt::Display for Error {
@@ -33,6 +35,7 @@ impl fmt::Display for Error {
             Error::InvalidConfig => "configuration value out of range",
             Error::LutMismatch => "polar lookup table built for another configuration",
             Error::LengthMismatch => "inputs differ in length",
+            Error::OutOfMemory => "not enough memory for the storage",
         })
     }
 }

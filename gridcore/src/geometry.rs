@@ -47,9 +47,10 @@ impl CellIndex {
         }
     }
 
-    /// Returns the row-major storage index `row * COLS + col`.
+    /// Returns the row-major storage index `row * COLS + col` (saturating at `usize::MAX` for a
+    /// hand-made index far outside the grid, which then matches no cell).
     pub const fn linear(self) -> usize {
-        self.row * COLS + self.col
+        self.row.saturating_mul(COLS).saturating_add(self.col)
     }
 
     /// Returns the cell stored at row-major `index`, or `None` when `index >= CELLS`.

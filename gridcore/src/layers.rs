@@ -113,7 +113,7 @@ impl<'a> GridLayers<'a> {
     /// The value of `layer` at `cell`.
     pub fn get(&self, layer: Layer, cell: CellIndex) -> f32 {
         self.data
-            .get(layer.offset() + cell.linear())
+            .get(layer.offset().saturating_add(cell.linear()))
             .copied()
             .unwrap_or(f32::NAN)
     }

@@ -21,7 +21,7 @@
 //!     MapperConfig::default(),
 //! )
 //! .unwrap();
-//! let stats = mapper.compute_exact(&points);
+//! let stats = mapper.compute_exact(&points).unwrap();
 //! assert_eq!(stats.used, 1);
 //! let cell = gridcore::cell_of(3.0, 0.0).unwrap();
 //! assert_eq!(mapper.layers().get(Layer::Intensity, cell), 0.5);
@@ -34,11 +34,20 @@
 //! points streamed through an optional `nalgebra` isometry for multi-scan aggregation) and the
 //! weighted argmax of [`encode_cell`]; [`ConfusionMatrix`] scores predictions with per-class IoU.
 //!
+//! With the `alloc` feature, `new_boxed` constructors ([`GridMapper::new_boxed`],
+//! [`PolarLut::new_boxed`], [`PolarGrid::new_boxed`], [`ClassCounts::new_boxed`]) take the
+//! storage from the heap, reporting allocation failure as [`Error::OutOfMemory`].
+//!
 //! Minimum supported Rust version: 1.87 (nalgebra 0.34 needs it); tested with 1.95.
 #![cfg_attr(not(test), no_std)]
 #![forbid(unsafe_code)]
 #![deny(missing_docs)]
 
+#[cfg(feature = "alloc")]
+extern crate alloc;
+
+#[cfg(feature = "alloc")]
+mod boxed;
 mod confusion;
 mod encode;
 mod error;
@@ -59,4 +68,4 @@ pub use layers::{GridLayers, Layer, ScanStats, LAYERS_LEN, LAYER_COUNT};
 pub use mapper::{GridMapper, MapperConfig, Mode, SCRATCH_LEN};
 pub use nalgebra;
 pub use points::{Point, PointLayout, StridedPoints};
-pub use polar::{PolarConfig, PolarGrid, PolarLut};
+pub use polar::{PolarConfig, PolarGrid, PolarLut, DEFAULT_LUT_LEN};

@@ -61,7 +61,8 @@ pub const SCRATCH_LEN: usize = 2 * CELLS;
 
 /// Computes grid maps into caller-provided storage: a layer buffer of [`LAYERS_LEN`] `f32`
 /// (10.0 MB) and a scratch buffer of [`SCRATCH_LEN`] `u32` (4.0 MB). Both lengths are checked
-/// once in [`GridMapper::new`]; no method panics afterwards.
+/// in [`GridMapper::new`], and again on every scan (storage whose `AsMut` slice shrinks later
+/// gives [`Error::BufferTooShort`]); no method panics.
 ///
 /// Per scan, only the cells the previous scan touched are reset for the sparse layers, and the
 /// dense layers are rewritten whole.
@@ -122,12 +123,16 @@ where
         (self.layers, self.scratch)
     }
 
-    /// Computes all five layers of `points` with exact ray casting.
-    pub fn compute_exact(&mut self, points: &StridedPoints<'_>) -> ScanStats {
+    /// Computes all five layers of `points` with exact ray casting. Fails only with
+    /// [`Error::BufferTooShort`] when the storage has shrunk since [`GridMapper::new`].
+    pub fn compute_exact(&mut self, points: &StridedPoints<'_>) -> Result<ScanStats, Error> {
         let offset = f64::from(self.config.height_offset_m);
-        let (planes, scratch) = split(&mut self.layers, &mut self.scratch);
-        let (sparse, dense) = planes.split_at_mut(Layer::Observability.offset());
-        let (obs, minh) = dense.split_at_mut(CELLS);
+        let Planes {
+            sparse,
+            obs,
+            minh,
+            scratch,
+        } = split(&mut self.layers, &mut self.scratch)?;
         obs.fill(0.0);
         minh.fill(f32::NAN);
         let mut sp = Sparse::new(sparse, scratch, self.touched, offset);
@@ -144,7 +149,7 @@ where
             });
         });
         self.touched = sp.finish();
-        stats
+        Ok(stats)
     }
 
     /// Computes all five layers of `points`, the dense ones with the polar method. `grid` is the
@@ -163,10 +168,15 @@ where
         if lut.config() != grid.config() {
             return Err(Error::LutMismatch);
         }
+        lut.check_storage()?;
+        grid.check_storage()?;
         let offset = f64::from(self.config.height_offset_m);
-        let (planes, scratch) = split(&mut self.layers, &mut self.scratch);
-        let (sparse, dense) = planes.split_at_mut(Layer::Observability.offset());
-        let (obs, minh) = dense.split_at_mut(CELLS);
+        let Planes {
+            sparse,
+            obs,
+            minh,
+            scratch,
+        } = split(&mut self.layers, &mut self.scratch)?;
         let mut sp = Sparse::new(sparse, scratch, self.touched, offset);
         sp.reset();
         let stats = sp.bin(points, |x, y, z| grid.add_ray(x, y, z));
@@ -189,23 +199,46 @@ where
         B: AsRef<[f32]> + AsMut<[f32]>,
     {
         match (mode, polar) {
-            (Mode::Exact, _) => Ok(self.compute_exact(points)),
+            (Mode::Exact, _) => self.compute_exact(points),
             (Mode::Polar, Some((lut, grid))) => self.compute_polar(points, lut, grid),
             (Mode::Polar, None) => Err(Error::InvalidConfig),
         }
     }
 }
 
-/// The checked parts of the storage (lengths verified in [`GridMapper::new`]).
+/// The storage of one scan, split into the parts each step writes.
+struct Planes<'a> {
+    /// Intensity, min and max detected height (`3 * CELLS`).
+    sparse: &'a mut [f32],
+    obs: &'a mut [f32],
+    minh: &'a mut [f32],
+    /// Per-cell counts and the touched-cell list (`SCRATCH_LEN`).
+    scratch: &'a mut [u32],
+}
+
+/// The parts of the storage, checked on every scan: `AsMut` may hand out a shorter slice than
+/// it did in [`GridMapper::new`].
 fn split<'a, F: AsMut<[f32]>, U: AsMut<[u32]>>(
     layers: &'a mut F,
     scratch: &'a mut U,
-) -> (&'a mut [f32], &'a mut [u32]) {
-    let l = layers.as_mut();
-    let l = l.get_mut(..LAYERS_LEN).unwrap_or(&mut []);
-    let s = scratch.as_mut();
-    let s = s.get_mut(..SCRATCH_LEN).unwrap_or(&mut []);
-    (l, s)
+) -> Result<Planes<'a>, Error> {
+    let l = layers
+        .as_mut()
+        .get_mut(..LAYERS_LEN)
+        .ok_or(Error::BufferTooShort)?;
+    let scratch = scratch
+        .as_mut()
+        .get_mut(..SCRATCH_LEN)
+        .ok_or(Error::BufferTooShort)?;
+    // In bounds: l holds exactly LAYERS_LEN = 5 * CELLS values.
+    let (sparse, dense) = l.split_at_mut(Layer::Observability.offset());
+    let (obs, minh) = dense.split_at_mut(CELLS);
+    Ok(Planes {
+        sparse,
+        obs,
+        minh,
+        scratch,
+    })
 }
 
 /// The sparse layers (intensity, min / max detected height) of one scan, binned per cell. The

@@ -73,7 +73,9 @@ pub struct Point {
 }
 
 impl Point {
-    /// Returns true when all four fields are finite.
+    /// Returns true when all four fields are finite: the one rule for which points count. The
+    /// layers ([`crate::GridMapper`]) and label encoding ([`crate::ClassCounts`]) both skip
+    /// every other point.
     #[inline(always)]
     pub fn is_finite(&self) -> bool {
         self.x.is_finite() && self.y.is_finite() && self.z.is_finite() && self.intensity.is_finite()

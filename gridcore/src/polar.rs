@@ -61,16 +61,20 @@ impl PolarConfig {
         }
     }
 
-    /// Number of range bins: enough to reach the grid's farthest corner.
+    /// Number of range bins: enough to reach the grid's farthest corner. On a configuration
+    /// that fails [`PolarConfig::check`] the value is meaningless but never a panic (it
+    /// saturates at `usize::MAX`).
     pub fn range_bins(&self) -> usize {
         let corner = libm::sqrt(X_MIN_M * X_MIN_M + Y_MAX_M * Y_MAX_M);
-        libm::ceil(corner / f64::from(self.range_bin_m)) as usize + 1
+        // A float-to-int cast saturates (and gives 0 for NaN).
+        (libm::ceil(corner / f64::from(self.range_bin_m)) as usize).saturating_add(1)
     }
 
     /// Number of polar bins as stored, `azimuth_bins * (range_bins + 1)` (the extra bin per
-    /// azimuth holds the rays that end beyond the last range bin).
+    /// azimuth holds the rays that end beyond the last range bin); saturates like
+    /// [`PolarConfig::range_bins`].
     pub fn bins(&self) -> usize {
-        self.azimuth_bins as usize * (self.range_bins() + 1)
+        (self.azimuth_bins as usize).saturating_mul(self.range_bins().saturating_add(1))
     }
 
     /// Azimuth bin of a direction `(x, y)` not at the origin.
@@ -126,16 +130,25 @@ pub struct PolarLut<E> {
 }
 
 impl<E: AsRef<[u32]>> PolarLut<E> {
-    /// Length of the `u32` buffer the table needs for `config`. Runs the same sampling as
+    /// Length of the `u32` buffer the table needs for `config`: [`DEFAULT_LUT_LEN`] at once
+    /// for the default configuration; for any other it runs the same sampling as
     /// [`PolarLut::build`], so it takes as long.
     pub fn required_len(config: PolarConfig) -> Result<usize, Error> {
         config.check()?;
-        let mut entries = 0usize;
-        let mut scratch = CellScratch::new();
-        for cell in 0..CELLS {
-            entries += scratch.sample(&config, cell);
+        if config == PolarConfig::default() {
+            return Ok(DEFAULT_LUT_LEN);
         }
-        Ok(CELLS + 1 + entries)
+        Ok(CELLS + 1 + count_entries(config))
+    }
+
+    /// Fails with [`Error::BufferTooShort`] when the storage (whose `AsRef` may change after
+    /// `build`) no longer holds the offsets and every entry.
+    pub(crate) fn check_storage(&self) -> Result<(), Error> {
+        let need = (CELLS + 1).saturating_add(self.entries());
+        if self.buf.as_ref().len() < need {
+            return Err(Error::BufferTooShort);
+        }
+        Ok(())
     }
 
     /// The configuration the table was built for.
@@ -182,6 +195,17 @@ impl<E: AsRef<[u32]> + AsMut<[u32]>> PolarLut<E> {
         offsets[CELLS] = u32::try_from(n).map_err(|_| Error::InvalidConfig)?;
         Ok(Self { buf, config })
     }
+}
+
+/// Length of the lookup table of the default [`PolarConfig`] in `u32` values (offsets and
+/// entries), known without sampling; a test samples it again.
+pub const DEFAULT_LUT_LEN: usize = CELLS + 1 + DEFAULT_LUT_ENTRIES;
+const DEFAULT_LUT_ENTRIES: usize = 1_575_299;
+
+/// Number of table entries for `config` (a checked configuration), by sampling every cell.
+fn count_entries(config: PolarConfig) -> usize {
+    let mut scratch = CellScratch::new();
+    (0..CELLS).map(|cell| scratch.sample(&config, cell)).sum()
 }
 
 /// Per-cell sampling state of the table builder (on the stack, no allocation).
@@ -352,6 +376,17 @@ impl<B: AsRef<[f32]> + AsMut<[f32]>> PolarGrid<B> {
     /// The configuration.
     pub fn config(&self) -> PolarConfig {
         self.config
+    }
+
+    /// Fails with [`Error::BufferTooShort`] when the storage (whose `AsRef` may change after
+    /// `new`) is shorter than the configuration needs.
+    pub(crate) fn check_storage(&self) -> Result<(), Error> {
+        let a = self.config.azimuth_bins as usize;
+        let need = 2 * a * (self.range_bins + 1) + 3 * a + self.range_bins;
+        if self.buf.as_ref().len() < need {
+            return Err(Error::BufferTooShort);
+        }
+        Ok(())
     }
 
     fn parts(&mut self) -> Parts<'_> {

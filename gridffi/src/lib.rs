@@ -1,28 +1,36 @@
 //! The C ABI of gridcore, for C and C++ perception code (PCL, ROS 1). Packaged as
 //! `libgridcore.a` / `libgridcore.so` with the generated header `include/gridcore.h`.
 //!
-//! Conventions (after rustls-ffi): every symbol starts with `gridcore_`; a mapper is an opaque
-//! handle made by [`gridcore_mapper_new`] and released by [`gridcore_mapper_free`] (which
-//! accepts NULL); every function but `_free` and `_version` returns a [`gridcore_status`],
-//! checks its pointers for NULL, and catches panics (`GRIDCORE_STATUS_PANIC`). Bulk data goes
-//! through caller-owned buffers as pointer + length, with an `out_n` for what was written.
+//! Conventions (after rustls-ffi): every symbol starts with `gridcore_`; objects are opaque
+//! handles made by a `_new` function and released by the matching `_free` (which accepts NULL);
+//! every function but `_free` and `_version` returns a [`gridcore_status`], checks its pointers
+//! for NULL, and catches panics (`GRIDCORE_STATUS_PANIC`). Bulk data goes through caller-owned
+//! buffers as pointer + length, with an `out_n` for what was written.
 //!
-//! Threads: one handle must not be used by two threads at once, nor freed while in use;
-//! distinct handles are independent.
+//! Handles are tokens, not addresses: each `_new` hands out a number never handed out before
+//! (in this process), and the library keeps a table from token to object. A freed token stays
+//! unknown for good, so a call on it returns `GRIDCORE_STATUS_INVALID_HANDLE` even after other
+//! handles were made, and a second `_free` is a no-op: it can never reach another object.
+//!
+//! Threads: calls on one mapper (or encoder) are serialised by a lock inside it; distinct
+//! handles run in parallel. Freeing a handle while another thread uses it is safe: the object
+//! lives until that call returns. A view from `gridcore_mapper_layer_view` is valid until the
+//! next `_compute` or `_free` on its mapper.
 #![allow(non_camel_case_types)]
 
 use gridcore::{
     ClassCounts, GridMapper, LabelMap, Layer, MapperConfig, PointLayout, PolarConfig, PolarGrid,
-    PolarLut, Select, StridedPoints, CELLS, CLASS_COUNTS_LEN, LAYERS_LEN, SCRATCH_LEN,
+    PolarLut, Select, StridedPoints, CELLS, LAYERS_LEN,
 };
-use std::collections::HashSet;
+use std::collections::HashMap;
 use std::ffi::c_char;
-use std::sync::{Mutex, OnceLock};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex, MutexGuard, OnceLock};
 
 /// Major version of the library (kept equal to Cargo.toml by a test).
 pub const GRIDCORE_VERSION_MAJOR: u32 = 0;
 /// Minor version of the library.
-pub const GRIDCORE_VERSION_MINOR: u32 = 1;
+pub const GRIDCORE_VERSION_MINOR: u32 = 2;
 /// Patch version of the library.
 pub const GRIDCORE_VERSION_PATCH: u32 = 0;
 /// Rows of a grid (the y axis; row 0 at +y, the vehicle's far left).
@@ -54,24 +62,40 @@ pub enum gridcore_status {
     InvalidArgument = 2,
     /// An output buffer is shorter than what must be written.
     BufferTooSmall = 3,
-    /// The handle was never created by this library or was already freed.
+    /// The handle was never created by this library, was already freed, or is of another kind.
     InvalidHandle = 4,
     /// A bug inside the library: a Rust panic was caught at the boundary.
     Panic = 5,
     /// A size computation overflowed (count * stride beyond the address space).
     SizeOverflow = 6,
+    /// The library could not allocate the storage of a new object (nothing was made).
+    OutOfMemory = 7,
 }
 
 impl gridcore_status {
+    const ALL: [gridcore_status; 8] = [
+        gridcore_status::Ok,
+        gridcore_status::NullParameter,
+        gridcore_status::InvalidArgument,
+        gridcore_status::BufferTooSmall,
+        gridcore_status::InvalidHandle,
+        gridcore_status::Panic,
+        gridcore_status::SizeOverflow,
+        gridcore_status::OutOfMemory,
+    ];
+
     fn message(self) -> &'static str {
         match self {
             gridcore_status::Ok => "ok",
             gridcore_status::NullParameter => "a required pointer argument was NULL",
             gridcore_status::InvalidArgument => "an argument is out of range",
             gridcore_status::BufferTooSmall => "an output buffer is too small",
-            gridcore_status::InvalidHandle => "the handle was never created or was already freed",
+            gridcore_status::InvalidHandle => {
+                "the handle was never created, was already freed, or is of another kind"
+            }
             gridcore_status::Panic => "internal error: a panic was caught at the library boundary",
             gridcore_status::SizeOverflow => "a size computation overflowed",
+            gridcore_status::OutOfMemory => "not enough memory for the new object",
         }
     }
 }
@@ -80,6 +104,7 @@ impl From<gridcore::Error> for gridcore_status {
     fn from(e: gridcore::Error) -> Self {
         match e {
             gridcore::Error::BufferTooShort => gridcore_status::BufferTooSmall,
+            gridcore::Error::OutOfMemory => gridcore_status::OutOfMemory,
             _ => gridcore_status::InvalidArgument,
         }
     }
@@ -99,12 +124,30 @@ pub struct gridcore_stats {
     pub outside_grid: usize,
 }
 
-/// The polar lookup table and polar grid of a polar-mode mapper.
-type Polar = (PolarLut<Box<[u32]>>, PolarGrid<Box<[f32]>>);
-
-/// A grid mapper: storage for one grid map (14 MB; 27 MB in polar mode) reused scan after
-/// scan. Opaque.
+/// A grid mapper: storage for one grid map (14 MB; 13 MB more in polar mode, plus the 8.3 MB
+/// lookup table unless it shares one) reused scan after scan. Opaque handle.
 pub struct gridcore_mapper {
+    _opaque: [u8; 0],
+}
+
+/// The polar lookup table (8.3 MB, about half a second to build), shareable read-only by any
+/// number of polar mappers, also across threads. Opaque handle.
+pub struct gridcore_polar_table {
+    _opaque: [u8; 0],
+}
+
+/// Storage for label encoding (12 MB of per-cell class counts) reused call after call. Opaque
+/// handle.
+pub struct gridcore_encoder {
+    _opaque: [u8; 0],
+}
+
+type Lut = PolarLut<Box<[u32]>>;
+/// A polar mapper's table (shared) and its own polar grid.
+type Polar = (Arc<Lut>, PolarGrid<Box<[f32]>>);
+
+/// What a mapper handle stands for.
+struct MapperState {
     mapper: GridMapper<Box<[f32]>, Box<[u32]>>,
     polar: Option<Polar>,
     last: gridcore_stats,
@@ -132,18 +175,66 @@ macro_rules! non_null {
     };
 }
 
-/// Handles alive now: lets calls on freed or never-created handles fail cleanly instead of
-/// touching memory that is not a mapper.
-fn live() -> std::sync::MutexGuard<'static, HashSet<usize>> {
-    static LIVE: OnceLock<Mutex<HashSet<usize>>> = OnceLock::new();
-    // A poisoned lock only means a panic happened while it was held; the set is still sound.
-    LIVE.get_or_init(|| Mutex::new(HashSet::new()))
-        .lock()
-        .unwrap_or_else(|e| e.into_inner())
+/// Takes a lock whether or not a panic poisoned it: every object behind one is left in a sound
+/// state by the code that holds it (a panic there is reported as `GRIDCORE_STATUS_PANIC`).
+fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
 }
 
-fn is_live(m: *const gridcore_mapper) -> bool {
-    live().contains(&(m as usize))
+/// The next token: never zero (NULL), never repeated within the process (a 64-bit counter does
+/// not wrap; on a 32-bit target it would after 2^32 handles).
+fn next_token() -> usize {
+    static NEXT: AtomicUsize = AtomicUsize::new(1);
+    loop {
+        let t = NEXT.fetch_add(1, Ordering::Relaxed);
+        if t != 0 {
+            return t;
+        }
+    }
+}
+
+/// The live objects of one kind, by token.
+struct Registry<T>(OnceLock<Mutex<HashMap<usize, Arc<T>>>>);
+
+impl<T> Registry<T> {
+    const fn new() -> Self {
+        Self(OnceLock::new())
+    }
+
+    fn table(&self) -> MutexGuard<'_, HashMap<usize, Arc<T>>> {
+        lock(self.0.get_or_init(|| Mutex::new(HashMap::new())))
+    }
+
+    /// Stores `value` and returns its token as the handle pointer `H`. The pointer is a number
+    /// only: the library never dereferences a handle.
+    fn insert<H>(&self, value: T) -> *mut H {
+        let token = next_token();
+        self.table().insert(token, Arc::new(value));
+        std::ptr::without_provenance_mut(token)
+    }
+
+    fn get<H>(&self, handle: *const H) -> Option<Arc<T>> {
+        self.table().get(&handle.addr()).cloned()
+    }
+
+    fn remove<H>(&self, handle: *const H) -> Option<Arc<T>> {
+        self.table().remove(&handle.addr())
+    }
+}
+
+static MAPPERS: Registry<Mutex<MapperState>> = Registry::new();
+static TABLES: Registry<Lut> = Registry::new();
+static ENCODERS: Registry<Mutex<ClassCounts<Box<[u16]>>>> = Registry::new();
+
+/// Returns early with `InvalidHandle` unless `$h` is a live handle of `$registry`; else the
+/// object.
+macro_rules! live {
+    ($registry:expr, $h:expr) => {
+        match $registry.get($h) {
+            Some(object) => object,
+            None => return gridcore_status::InvalidHandle,
+        }
+    };
 }
 
 /// The caller's strided point buffer as a checked slice; `layout` is the ABI's
@@ -208,16 +299,10 @@ pub unsafe extern "C" fn gridcore_status_message(
 ) -> gridcore_status {
     ffi_boundary!({
         non_null!(buf, out_n);
-        let msg = match status {
-            0 => gridcore_status::Ok.message(),
-            1 => gridcore_status::NullParameter.message(),
-            2 => gridcore_status::InvalidArgument.message(),
-            3 => gridcore_status::BufferTooSmall.message(),
-            4 => gridcore_status::InvalidHandle.message(),
-            5 => gridcore_status::Panic.message(),
-            6 => gridcore_status::SizeOverflow.message(),
-            _ => "unknown status code",
-        };
+        let msg = gridcore_status::ALL
+            .iter()
+            .find(|s| **s as u32 == status)
+            .map_or("unknown status code", |s| s.message());
         if len == 0 {
             // SAFETY: out_n checked non-null.
             unsafe { *out_n = 0 };
@@ -238,10 +323,40 @@ pub unsafe extern "C" fn gridcore_status_message(
     })
 }
 
+/// A mapper whose stored heights get `height_offset_m` added, with the given polar table or
+/// none (exact mode).
+fn new_mapper(
+    height_offset_m: f32,
+    table: Option<Arc<Lut>>,
+    out: *mut *mut gridcore_mapper,
+) -> gridcore_status {
+    let config = MapperConfig::default().with_height_offset(height_offset_m);
+    let mapper = match GridMapper::new_boxed(config) {
+        Ok(m) => m,
+        Err(e) => return e.into(),
+    };
+    let polar = match table {
+        Some(lut) => match PolarGrid::new_boxed(lut.config()) {
+            Ok(grid) => Some((lut, grid)),
+            Err(e) => return e.into(),
+        },
+        None => None,
+    };
+    let handle = MAPPERS.insert(Mutex::new(MapperState {
+        mapper,
+        polar,
+        last: gridcore_stats::default(),
+    }));
+    // SAFETY: the callers checked out non-null.
+    unsafe { *out = handle };
+    gridcore_status::Ok
+}
+
 /// Creates a mapper in `mode` (`GRIDCORE_MODE_EXACT` or `GRIDCORE_MODE_POLAR`) whose stored
-/// heights get `height_offset_m` added (0: sensor frame). Polar mode builds its lookup table
-/// here (about half a second). On success `*out` holds the handle; free it with
-/// `gridcore_mapper_free`.
+/// heights get `height_offset_m` added (0: sensor frame). Polar mode builds a lookup table of
+/// its own here (about half a second); to share one between mappers use
+/// `gridcore_polar_table_new` and `gridcore_mapper_new_polar`. On success `*out` holds the
+/// handle; free it with `gridcore_mapper_free`.
 ///
 /// # Safety
 /// `out` must be writable.
@@ -256,58 +371,78 @@ pub unsafe extern "C" fn gridcore_mapper_new(
         if mode != GRIDCORE_MODE_EXACT && mode != GRIDCORE_MODE_POLAR {
             return gridcore_status::InvalidArgument;
         }
-        let config = MapperConfig::default().with_height_offset(height_offset_m);
-        let mapper = match GridMapper::new(
-            vec![0.0f32; LAYERS_LEN].into_boxed_slice(),
-            vec![0u32; SCRATCH_LEN].into_boxed_slice(),
-            config,
-        ) {
-            Ok(m) => m,
-            Err(e) => return e.into(),
-        };
-        let polar = if mode == GRIDCORE_MODE_POLAR {
-            let cfg = PolarConfig::default();
-            let built = PolarLut::<Box<[u32]>>::required_len(cfg)
-                .and_then(|n| PolarLut::build(vec![0u32; n].into_boxed_slice(), cfg))
-                .and_then(|lut| {
-                    let n = PolarGrid::<Box<[f32]>>::required_len(cfg)?;
-                    Ok((
-                        lut,
-                        PolarGrid::new(vec![0.0f32; n].into_boxed_slice(), cfg)?,
-                    ))
-                });
-            match built {
-                Ok(p) => Some(p),
+        if !height_offset_m.is_finite() {
+            return gridcore_status::InvalidArgument;
+        }
+        let table = if mode == GRIDCORE_MODE_POLAR {
+            match Lut::new_boxed(PolarConfig::default()) {
+                Ok(lut) => Some(Arc::new(lut)),
                 Err(e) => return e.into(),
             }
         } else {
             None
         };
-        let handle = Box::into_raw(Box::new(gridcore_mapper {
-            mapper,
-            polar,
-            last: gridcore_stats::default(),
-        }));
-        live().insert(handle as usize);
-        // SAFETY: out checked non-null.
-        unsafe { *out = handle };
-        gridcore_status::Ok
+        new_mapper(height_offset_m, table, out)
+    })
+}
+
+/// Creates a polar-mode mapper that uses `table` (made by `gridcore_polar_table_new`) instead
+/// of building its own: mappers made this way share one table. The mapper keeps the table
+/// alive, so `gridcore_polar_table_free` may come before the mapper's `_free`.
+///
+/// # Safety
+/// `out` must be writable.
+#[no_mangle]
+pub unsafe extern "C" fn gridcore_mapper_new_polar(
+    table: *const gridcore_polar_table,
+    height_offset_m: f32,
+    out: *mut *mut gridcore_mapper,
+) -> gridcore_status {
+    ffi_boundary!({
+        non_null!(table, out);
+        let lut = live!(TABLES, table);
+        if !height_offset_m.is_finite() {
+            return gridcore_status::InvalidArgument;
+        }
+        new_mapper(height_offset_m, Some(lut), out)
     })
 }
 
 /// Frees a mapper. NULL is fine. A handle that was never created or was already freed is
-/// ignored (detected, not undefined), but must not be relied on.
+/// ignored (detected, never dereferenced).
+#[no_mangle]
+pub extern "C" fn gridcore_mapper_free(mapper: *mut gridcore_mapper) {
+    let _ = std::panic::catch_unwind(|| drop(MAPPERS.remove(mapper)));
+}
+
+/// Builds the polar lookup table of the default polar configuration (about half a second) for
+/// `gridcore_mapper_new_polar`. On success `*out` holds the handle; free it with
+/// `gridcore_polar_table_free`.
 ///
 /// # Safety
-/// `mapper` must not be in use by another thread.
+/// `out` must be writable.
 #[no_mangle]
-pub unsafe extern "C" fn gridcore_mapper_free(mapper: *mut gridcore_mapper) {
-    let _ = std::panic::catch_unwind(|| {
-        if !mapper.is_null() && live().remove(&(mapper as usize)) {
-            // SAFETY: the handle was live, so it came from Box::into_raw in _new.
-            drop(unsafe { Box::from_raw(mapper) });
+pub unsafe extern "C" fn gridcore_polar_table_new(
+    out: *mut *mut gridcore_polar_table,
+) -> gridcore_status {
+    ffi_boundary!({
+        non_null!(out);
+        match Lut::new_boxed(PolarConfig::default()) {
+            Ok(lut) => {
+                // SAFETY: out checked non-null.
+                unsafe { *out = TABLES.insert(lut) };
+                gridcore_status::Ok
+            }
+            Err(e) => e.into(),
         }
-    });
+    })
+}
+
+/// Releases the caller's handle on a polar table (NULL, freed and never-created handles are
+/// ignored). Mappers made from it keep using it; its memory goes with the last of them.
+#[no_mangle]
+pub extern "C" fn gridcore_polar_table_free(table: *mut gridcore_polar_table) {
+    let _ = std::panic::catch_unwind(|| drop(TABLES.remove(table)));
 }
 
 /// Computes the five layers of one scan of `count` points read in place from `points`: each
@@ -317,8 +452,8 @@ pub unsafe extern "C" fn gridcore_mapper_free(mapper: *mut gridcore_mapper) {
 /// empty layers (`points` may then be NULL). `out_stats` may be NULL.
 ///
 /// # Safety
-/// `mapper` must be a live handle; `points` must hold `count` records of `stride` bytes (the
-/// last needs only the bytes its fields use); `out_stats`, if not NULL, must be writable.
+/// `points` must hold `count` records of `stride` bytes (the last needs only the bytes its
+/// fields use); `out_stats`, if not NULL, must be writable.
 #[no_mangle]
 pub unsafe extern "C" fn gridcore_mapper_compute(
     mapper: *mut gridcore_mapper,
@@ -333,23 +468,22 @@ pub unsafe extern "C" fn gridcore_mapper_compute(
 ) -> gridcore_status {
     ffi_boundary!({
         non_null!(mapper);
-        if !is_live(mapper) {
-            return gridcore_status::InvalidHandle;
-        }
+        let object = live!(MAPPERS, mapper);
         let layout = [stride, x_offset, y_offset, z_offset, intensity_offset];
         // SAFETY: the caller's promise on `points`.
         let pts = match unsafe { strided(points, count, layout) } {
             Ok(p) => p,
             Err(s) => return s,
         };
-        // SAFETY: live handle, exclusive use promised by the caller.
-        let m = unsafe { &mut *mapper };
+        let mut guard = lock(&object);
+        let m = &mut *guard;
         let stats = match &mut m.polar {
-            Some((lut, grid)) => match m.mapper.compute_polar(&pts, lut, grid) {
-                Ok(s) => s,
-                Err(e) => return e.into(),
-            },
+            Some((lut, grid)) => m.mapper.compute_polar(&pts, lut, grid),
             None => m.mapper.compute_exact(&pts),
+        };
+        let stats = match stats {
+            Ok(s) => s,
+            Err(e) => return e.into(),
         };
         m.last = gridcore_stats {
             points: stats.points,
@@ -369,11 +503,27 @@ fn layer_of(n: u32) -> Option<Layer> {
     Layer::ALL.get(n as usize).copied()
 }
 
+/// Copies `src` to the caller's `out` (`len` floats) and sets `*out_n`.
+///
+/// # Safety
+/// `out` writable for `len` floats, `out_n` writable.
+unsafe fn copy_out(src: &[f32], out: *mut f32, len: usize, out_n: *mut usize) -> gridcore_status {
+    if len < src.len() {
+        return gridcore_status::BufferTooSmall;
+    }
+    // SAFETY: out writable for len >= src.len() floats; out_n writable.
+    unsafe {
+        std::ptr::copy_nonoverlapping(src.as_ptr(), out, src.len());
+        *out_n = src.len();
+    }
+    gridcore_status::Ok
+}
+
 /// Copies layer `layer` (0-4) of the last scan into `out` (`len` floats, at least
 /// `GRIDCORE_CELLS`), row-major; `*out_n` gets the number of floats written.
 ///
 /// # Safety
-/// `mapper` must be a live handle; `out` writable for `len` floats; `out_n` writable.
+/// `out` writable for `len` floats; `out_n` writable.
 #[no_mangle]
 pub unsafe extern "C" fn gridcore_mapper_layer(
     mapper: *const gridcore_mapper,
@@ -384,22 +534,13 @@ pub unsafe extern "C" fn gridcore_mapper_layer(
 ) -> gridcore_status {
     ffi_boundary!({
         non_null!(mapper, out, out_n);
-        if !is_live(mapper) {
-            return gridcore_status::InvalidHandle;
-        }
+        let object = live!(MAPPERS, mapper);
         let Some(l) = layer_of(layer) else {
             return gridcore_status::InvalidArgument;
         };
-        if len < CELLS {
-            return gridcore_status::BufferTooSmall;
-        }
-        // SAFETY: live handle; out writable for len >= CELLS floats.
-        unsafe {
-            let src = (*mapper).mapper.layers().layer(l);
-            std::ptr::copy_nonoverlapping(src.as_ptr(), out, src.len());
-            *out_n = src.len();
-        }
-        gridcore_status::Ok
+        let m = lock(&object);
+        // SAFETY: the caller's promise on out and out_n.
+        unsafe { copy_out(m.mapper.layers().layer(l), out, len, out_n) }
     })
 }
 
@@ -417,19 +558,14 @@ pub unsafe extern "C" fn gridcore_mapper_layers(
 ) -> gridcore_status {
     ffi_boundary!({
         non_null!(mapper, out, out_n);
-        if !is_live(mapper) {
-            return gridcore_status::InvalidHandle;
+        let object = live!(MAPPERS, mapper);
+        let m = lock(&object);
+        let src = m.mapper.layers().as_slice();
+        if src.len() != LAYERS_LEN {
+            return gridcore_status::Panic;
         }
-        if len < LAYERS_LEN {
-            return gridcore_status::BufferTooSmall;
-        }
-        // SAFETY: live handle; out writable for len >= LAYERS_LEN floats.
-        unsafe {
-            let src = (*mapper).mapper.layers().as_slice();
-            std::ptr::copy_nonoverlapping(src.as_ptr(), out, src.len());
-            *out_n = src.len();
-        }
-        gridcore_status::Ok
+        // SAFETY: the caller's promise on out and out_n.
+        unsafe { copy_out(src, out, len, out_n) }
     })
 }
 
@@ -438,7 +574,7 @@ pub unsafe extern "C" fn gridcore_mapper_layers(
 /// until the next `gridcore_mapper_compute` or `gridcore_mapper_free` on this mapper.
 ///
 /// # Safety
-/// `mapper` must be a live handle; `out_data` and `out_len` writable.
+/// `out_data` and `out_len` writable.
 #[no_mangle]
 pub unsafe extern "C" fn gridcore_mapper_layer_view(
     mapper: *const gridcore_mapper,
@@ -448,15 +584,15 @@ pub unsafe extern "C" fn gridcore_mapper_layer_view(
 ) -> gridcore_status {
     ffi_boundary!({
         non_null!(mapper, out_data, out_len);
-        if !is_live(mapper) {
-            return gridcore_status::InvalidHandle;
-        }
+        let object = live!(MAPPERS, mapper);
         let Some(l) = layer_of(layer) else {
             return gridcore_status::InvalidArgument;
         };
-        // SAFETY: live handle; outputs checked non-null.
+        let m = lock(&object);
+        // The layers live in the mapper's boxed storage, which never moves while it exists.
+        let src = m.mapper.layers().layer(l);
+        // SAFETY: outputs checked non-null.
         unsafe {
-            let src = (*mapper).mapper.layers().layer(l);
             *out_data = src.as_ptr();
             *out_len = src.len();
         }
@@ -467,7 +603,7 @@ pub unsafe extern "C" fn gridcore_mapper_layer_view(
 /// Copies the statistics of the last scan into `*out_stats`.
 ///
 /// # Safety
-/// `mapper` must be a live handle; `out_stats` writable.
+/// `out_stats` writable.
 #[no_mangle]
 pub unsafe extern "C" fn gridcore_mapper_stats(
     mapper: *const gridcore_mapper,
@@ -475,26 +611,53 @@ pub unsafe extern "C" fn gridcore_mapper_stats(
 ) -> gridcore_status {
     ffi_boundary!({
         non_null!(mapper, out_stats);
-        if !is_live(mapper) {
-            return gridcore_status::InvalidHandle;
-        }
-        // SAFETY: live handle; out_stats checked non-null.
-        unsafe { *out_stats = (*mapper).last };
+        let object = live!(MAPPERS, mapper);
+        let last = lock(&object).last;
+        // SAFETY: out_stats checked non-null.
+        unsafe { *out_stats = last };
         gridcore_status::Ok
     })
+}
+
+/// Creates a label encoder: 12 MB of class counts, allocated here once and reused by every
+/// `gridcore_encoder_encode`. Free it with `gridcore_encoder_free`.
+///
+/// # Safety
+/// `out` must be writable.
+#[no_mangle]
+pub unsafe extern "C" fn gridcore_encoder_new(out: *mut *mut gridcore_encoder) -> gridcore_status {
+    ffi_boundary!({
+        non_null!(out);
+        match ClassCounts::new_boxed() {
+            Ok(counts) => {
+                // SAFETY: out checked non-null.
+                unsafe { *out = ENCODERS.insert(Mutex::new(counts)) };
+                gridcore_status::Ok
+            }
+            Err(e) => e.into(),
+        }
+    })
+}
+
+/// Frees an encoder. NULL, freed and never-created handles are ignored.
+#[no_mangle]
+pub extern "C" fn gridcore_encoder_free(encoder: *mut gridcore_encoder) {
+    let _ = std::panic::catch_unwind(|| drop(ENCODERS.remove(encoder)));
 }
 
 /// Encodes a labelled scan as its sparse semantic grid: `labels[i]` is point `i`'s
 /// SemanticKITTI label word (semantic label in the lower 16 bits); `out` (`len` bytes, at least
 /// `GRIDCORE_CELLS`) gets one class id per cell (0 vehicle ... 11 terrain, 255 unlabeled), by
 /// the weighted majority of the cell's labelled points. `*out_labelled` gets the number of
-/// labelled cells. Points are read as in `gridcore_mapper_compute`.
+/// labelled cells. Points are read as in `gridcore_mapper_compute`, and the points that count
+/// are the same: a point with a NaN or infinite field labels no cell. Allocates nothing.
 ///
 /// # Safety
 /// `points` as in `gridcore_mapper_compute`; `labels` readable for `count` values; `out`
 /// writable for `len` bytes; `out_labelled` writable.
 #[no_mangle]
-pub unsafe extern "C" fn gridcore_encode_labels(
+pub unsafe extern "C" fn gridcore_encoder_encode(
+    encoder: *mut gridcore_encoder,
     points: *const u8,
     count: usize,
     stride: usize,
@@ -508,7 +671,8 @@ pub unsafe extern "C" fn gridcore_encode_labels(
     out_labelled: *mut usize,
 ) -> gridcore_status {
     ffi_boundary!({
-        non_null!(out, out_labelled);
+        non_null!(encoder, out, out_labelled);
+        let object = live!(ENCODERS, encoder);
         if count > 0 && labels.is_null() {
             return gridcore_status::NullParameter;
         }
@@ -521,18 +685,23 @@ pub unsafe extern "C" fn gridcore_encode_labels(
             Ok(p) => p,
             Err(s) => return s,
         };
+        // A slice may span at most isize::MAX bytes: as for the points, a larger count is an
+        // overflow, never a slice built over it.
+        if count.checked_mul(4).is_none_or(|n| n > isize::MAX as usize) {
+            return gridcore_status::SizeOverflow;
+        }
         let labels: &[u32] = if count == 0 {
             &[]
         } else {
-            // SAFETY: caller promises count readable u32 at labels (checked non-null).
+            // SAFETY: caller promises count readable u32 at labels (checked non-null, size
+            // checked above).
             unsafe { std::slice::from_raw_parts(labels, count) }
         };
+        // Only the grid is written, whatever `len` says beyond it.
         // SAFETY: out writable for len >= CELLS bytes.
-        let out = unsafe { std::slice::from_raw_parts_mut(out, len) };
-        let mut counts = match ClassCounts::new(vec![0u16; CLASS_COUNTS_LEN]) {
-            Ok(c) => c,
-            Err(e) => return e.into(),
-        };
+        let out = unsafe { std::slice::from_raw_parts_mut(out, CELLS) };
+        let mut counts = lock(&object);
+        counts.clear();
         if let Err(e) = counts.add_points(&pts, labels, &LabelMap::default(), None, Select::All) {
             return e.into();
         }
@@ -620,5 +789,127 @@ mod tests {
         // SAFETY: as above, with a 5-byte prefix of buf.
         let s = unsafe { gridcore_status_message(1, buf.as_mut_ptr(), 5, &mut n) };
         assert_eq!((s, n, buf[4]), (gridcore_status::BufferTooSmall, 4, 0));
+    }
+
+    const KITTI: [usize; 5] = [16, 0, 4, 8, 12];
+
+    fn scan() -> Vec<u8> {
+        [3.0f32, 0.0, -1.0, 0.5, -10.0, 20.0, 1.0, 0.1]
+            .iter()
+            .flat_map(|v| v.to_ne_bytes())
+            .collect()
+    }
+
+    fn compute(m: *mut gridcore_mapper, bytes: &[u8], count: usize) -> gridcore_status {
+        let [s, x, y, z, i] = KITTI;
+        let mut stats = gridcore_stats::default();
+        // SAFETY: bytes holds count KITTI records; stats is writable.
+        unsafe { gridcore_mapper_compute(m, bytes.as_ptr(), count, s, x, y, z, i, &mut stats) }
+    }
+
+    fn new_exact() -> *mut gridcore_mapper {
+        let mut m = std::ptr::null_mut();
+        // SAFETY: m is writable.
+        assert_eq!(
+            unsafe { gridcore_mapper_new(GRIDCORE_MODE_EXACT, 0.0, &mut m) },
+            gridcore_status::Ok
+        );
+        m
+    }
+
+    #[test]
+    fn a_stale_handle_never_reaches_a_newer_mapper() {
+        let bytes = scan();
+        let a = new_exact();
+        gridcore_mapper_free(a);
+        let b = new_exact();
+        assert_ne!(a, b, "a freed token is never handed out again");
+        assert_eq!(compute(a, &bytes, 2), gridcore_status::InvalidHandle);
+        assert_eq!(compute(b, &bytes, 1), gridcore_status::Ok);
+        gridcore_mapper_free(a);
+        let mut stats = gridcore_stats::default();
+        // SAFETY: stats is writable.
+        assert_eq!(
+            unsafe { gridcore_mapper_stats(b, &mut stats) },
+            gridcore_status::Ok,
+            "a double free of a must leave b alive"
+        );
+        assert_eq!(stats.points, 1);
+        gridcore_mapper_free(b);
+    }
+
+    #[test]
+    fn free_while_another_thread_computes_is_sound() {
+        let bytes = scan();
+        let m = new_exact();
+        let token = m.addr();
+        let worker = std::thread::spawn(move || {
+            let bytes = scan();
+            let m = std::ptr::without_provenance_mut::<gridcore_mapper>(token);
+            let mut results = Vec::new();
+            for _ in 0..20 {
+                results.push(compute(m, &bytes, 2));
+            }
+            results
+        });
+        assert_eq!(compute(m, &bytes, 2), gridcore_status::Ok);
+        gridcore_mapper_free(m);
+        let results = worker.join().unwrap();
+        // Every call either ran on the live mapper or saw the freed handle; once freed, always.
+        let first_stale = results
+            .iter()
+            .position(|s| *s == gridcore_status::InvalidHandle)
+            .unwrap_or(results.len());
+        assert!(results[..first_stale]
+            .iter()
+            .all(|s| *s == gridcore_status::Ok));
+        assert!(results[first_stale..]
+            .iter()
+            .all(|s| *s == gridcore_status::InvalidHandle));
+    }
+
+    #[test]
+    fn a_shared_table_gives_the_layers_of_an_own_table() {
+        let bytes = scan();
+        let mut table = std::ptr::null_mut();
+        let (mut shared, mut own) = (std::ptr::null_mut(), std::ptr::null_mut());
+        // SAFETY: all outputs are writable.
+        unsafe {
+            assert_eq!(gridcore_polar_table_new(&mut table), gridcore_status::Ok);
+            assert_eq!(
+                gridcore_mapper_new_polar(table, 0.5, &mut shared),
+                gridcore_status::Ok
+            );
+            assert_eq!(
+                gridcore_mapper_new(GRIDCORE_MODE_POLAR, 0.5, &mut own),
+                gridcore_status::Ok
+            );
+        }
+        gridcore_polar_table_free(table);
+        let mut layers = [vec![0f32; LAYERS_LEN], vec![1f32; LAYERS_LEN]];
+        for (m, out) in [shared, own].into_iter().zip(layers.iter_mut()) {
+            assert_eq!(compute(m, &bytes, 2), gridcore_status::Ok);
+            let mut n = 0;
+            // SAFETY: out holds LAYERS_LEN floats; n is writable.
+            let s = unsafe { gridcore_mapper_layers(m, out.as_mut_ptr(), out.len(), &mut n) };
+            assert_eq!((s, n), (gridcore_status::Ok, LAYERS_LEN));
+            gridcore_mapper_free(m);
+        }
+        let bits = |v: &[f32]| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
+        assert!(bits(&layers[0]) == bits(&layers[1]));
+        let obs = &layers[0][Layer::Observability.offset()..][..CELLS];
+        assert!(obs.iter().sum::<f32>() > 0.0);
+    }
+
+    #[test]
+    fn every_status_has_its_own_message() {
+        let mut seen = std::collections::HashSet::new();
+        for s in gridcore_status::ALL {
+            assert!(seen.insert(s.message()), "{s:?}");
+        }
+        assert_eq!(
+            gridcore_status::ALL.len(),
+            gridcore_status::OutOfMemory as usize + 1
+        );
     }
 }

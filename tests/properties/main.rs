@@ -10,6 +10,7 @@
 //!   reference minimum, over the same strict / loose ray sets.
 
 mod encoding;
+mod no_panic;
 mod realistic;
 mod reference;
 mod strategies;
@@ -42,7 +43,7 @@ fn check_against_reference(points: &[[f32; 4]], offset: f32) -> Result<(), TestC
     let bytes = kitti_bytes(points);
     let sp = StridedPoints::from_kitti_bytes(&bytes).unwrap();
     let mut m = mapper(gridcore::Mode::Exact, offset);
-    let stats = m.compute(&sp);
+    let stats = m.compute(&sp).unwrap();
     prop_assert_eq!(stats.points, points.len());
     prop_assert_eq!(
         stats.used + stats.outside_grid + stats.skipped_non_finite,
@@ -153,7 +154,7 @@ proptest! {
         let sp = StridedPoints::from_kitti_bytes(&bytes).unwrap();
         let mut e = mapper(gridcore::Mode::Exact, offset);
         let mut p = mapper(gridcore::Mode::Polar, offset);
-        prop_assert_eq!(e.compute(&sp), p.compute(&sp));
+        prop_assert_eq!(e.compute(&sp).unwrap(), p.compute(&sp).unwrap());
         for layer in [Layer::Intensity, Layer::MinDetectedHeight, Layer::MaxDetectedHeight] {
             let (a, b) = (e.layers().layer(layer), p.layers().layer(layer));
             prop_assert!(a.iter().zip(b).all(|(x, y)| bits(*x) == bits(*y)), "{:?} differs", layer);
@@ -165,10 +166,10 @@ proptest! {
         let mode = if polar { gridcore::Mode::Polar } else { gridcore::Mode::Exact };
         let (b1, b2) = (kitti_bytes(&first), kitti_bytes(&second));
         let mut reused = mapper(mode, 0.0);
-        reused.compute(&StridedPoints::from_kitti_bytes(&b1).unwrap());
-        reused.compute(&StridedPoints::from_kitti_bytes(&b2).unwrap());
+        reused.compute(&StridedPoints::from_kitti_bytes(&b1).unwrap()).unwrap();
+        reused.compute(&StridedPoints::from_kitti_bytes(&b2).unwrap()).unwrap();
         let mut fresh = mapper(mode, 0.0);
-        fresh.compute(&StridedPoints::from_kitti_bytes(&b2).unwrap());
+        fresh.compute(&StridedPoints::from_kitti_bytes(&b2).unwrap()).unwrap();
         let (a, b) = (reused.layers().as_slice(), fresh.layers().as_slice());
         prop_assert!(a.iter().zip(b).all(|(x, y)| bits(*x) == bits(*y)));
     }
@@ -187,7 +188,7 @@ proptest! {
         let b = StridedPoints::from_kitti_bytes(&kb).unwrap();
         let mut ma = mapper(gridcore::Mode::Exact, 0.0);
         let mut mb = mapper(gridcore::Mode::Exact, 0.0);
-        prop_assert_eq!(ma.compute(&a), mb.compute(&b));
+        prop_assert_eq!(ma.compute(&a).unwrap(), mb.compute(&b).unwrap());
         prop_assert!(ma.layers().as_slice().iter().zip(mb.layers().as_slice()).all(|(x, y)| bits(*x) == bits(*y)));
     }
 
@@ -201,7 +202,7 @@ proptest! {
         let layout = PointLayout { stride, x: offs[0], y: offs[1], z: offs[2], intensity: offs[3] };
         if let Ok(sp) = StridedPoints::new(&data, count, layout) {
             let mut m = GridMapper::new(vec![0.0f32; LAYERS_LEN], vec![0u32; SCRATCH_LEN], MapperConfig::default()).unwrap();
-            let s = m.compute_exact(&sp);
+            let s = m.compute_exact(&sp).unwrap();
             prop_assert_eq!(s.used + s.outside_grid + s.skipped_non_finite, count);
         }
     }
@@ -237,7 +238,8 @@ fn hand_computed_rays() {
     check_against_reference(&pts, 0.0).unwrap();
     let bytes = kitti_bytes(&pts);
     let mut m = mapper(gridcore::Mode::Exact, 0.0);
-    m.compute(&StridedPoints::from_kitti_bytes(&bytes).unwrap());
+    m.compute(&StridedPoints::from_kitti_bytes(&bytes).unwrap())
+        .unwrap();
     let l = m.layers();
     let obs = l.layer(Layer::Observability);
     assert_eq!(obs.iter().sum::<f32>(), 10.0);

@@ -41,8 +41,8 @@ fn compare(bytes: &[u8]) -> PolarError {
     let sp = StridedPoints::from_kitti_bytes(bytes).unwrap();
     let mut exact = super::mapper(Mode::Exact, 0.0);
     let mut polar = super::mapper(Mode::Polar, 0.0);
-    exact.compute(&sp);
-    polar.compute(&sp);
+    exact.compute(&sp).unwrap();
+    polar.compute(&sp).unwrap();
     polar_error(&exact.layers(), &polar.layers())
 }
 
