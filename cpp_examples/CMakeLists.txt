@@ -23,6 +23,7 @@ endfunction()
 
 gridcore_example(minimal minimal.cpp)
 gridcore_example(bad_input bad_input.cpp)
+gridcore_example(cloud_check_test cloud_check_test.cpp)
 
 # The same minimal example against the shared library.
 add_executable(minimal_shared minimal.cpp)

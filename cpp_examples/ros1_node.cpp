@@ -1,7 +1,10 @@
 // ros1_node: sensor_msgs/PointCloud2 in, the five grid-map layers out.
 //
 // Subscribes:  ~input_topic (default "points"), sensor_msgs/PointCloud2 with float32 fields
-//              x, y, z, intensity (read in place through the cloud's point_step and offsets).
+//              x, y, z, intensity (read in place through the cloud's point_step and offsets;
+//              rows padded by row_step are copied together first). Every cloud is checked
+//              before it is read (cloud_check.hpp: sizes in 64-bit, data length, offsets,
+//              datatypes, byte order); a malformed one is dropped with a throttled error.
 // Publishes:   <output_prefix>/<layer> nav_msgs/OccupancyGrid, one per layer (intensity,
 //              min_detected_height, max_detected_height, observability, min_observed_height),
 //              and <output_prefix>/layers std_msgs/Float32MultiArray with the raw floats
@@ -19,7 +22,10 @@
 #include <sensor_msgs/PointCloud2.h>
 #include <std_msgs/Float32MultiArray.h>
 
+#include "cloud_check.hpp"
+
 #include <cmath>
+#include <cstring>
 #include <string>
 #include <vector>
 
@@ -69,34 +75,34 @@ class Node {
 
  private:
   void on_cloud(const sensor_msgs::PointCloud2ConstPtr &msg) {
-    size_t off[4] = {0, 0, 0, 0};
-    bool found[4] = {false, false, false, false};
-    const char *names[4] = {"x", "y", "z", "intensity"};
-    for (const auto &f : msg->fields) {
-      for (int k = 0; k < 4; ++k) {
-        if (f.name == names[k] && f.datatype == sensor_msgs::PointField::FLOAT32) {
-          off[k] = f.offset;
-          found[k] = true;
-        }
+    // Untrusted input: nothing of the cloud is read before every size and offset is checked.
+    example::CloudLayout layout;
+    if (const char *why = example::check_cloud(*msg, &layout)) {
+      ++dropped_;
+      ROS_ERROR_THROTTLE(5, "dropped cloud (frame '%s', %u x %u points, point_step %u, row_step %u, %zu bytes): %s; %zu dropped so far",
+                         msg->header.frame_id.c_str(), msg->width, msg->height, msg->point_step, msg->row_step,
+                         msg->data.size(), why, dropped_);
+      return;
+    }
+    const uint8_t *points = msg->data.data();
+    if (layout.padded_rows()) {
+      // Rows with padding between them are not one strided block: copy the rows together into
+      // a buffer kept from cloud to cloud (it grows to the largest cloud once).
+      compact_.resize(layout.count * layout.point_step);
+      for (size_t r = 0; r < layout.rows; ++r) {
+        std::memcpy(compact_.data() + r * layout.row_bytes, msg->data.data() + r * layout.row_step, layout.row_bytes);
       }
-    }
-    if (!(found[0] && found[1] && found[2] && found[3]) || msg->is_bigendian) {
-      ROS_ERROR_THROTTLE(5, "cloud needs little-endian float32 fields x, y, z, intensity");
-      return;
-    }
-    const size_t count = static_cast<size_t>(msg->width) * msg->height;
-    if (msg->height > 1 && msg->row_step != msg->width * msg->point_step) {
-      ROS_ERROR_THROTTLE(5, "cloud rows are padded (row_step != width * point_step); not supported");
-      return;
+      points = compact_.data();
     }
     gridcore_stats stats{};
-    const gridcore_status s = gridcore_mapper_compute(mapper_, msg->data.data(), count, msg->point_step, off[0], off[1],
-                                                      off[2], off[3], &stats);
+    const gridcore_status s =
+        gridcore_mapper_compute(mapper_, layout.count == 0 ? nullptr : points, layout.count, layout.point_step,
+                                layout.offsets[0], layout.offsets[1], layout.offsets[2], layout.offsets[3], &stats);
     if (s != GRIDCORE_STATUS_OK) {
       char text[128];
       size_t n = 0;
       gridcore_status_message(s, text, sizeof text, &n);
-      ROS_ERROR("gridcore: %s", text);
+      ROS_ERROR_THROTTLE(5, "gridcore: %s", text);
       return;
     }
     std_msgs::Float32MultiArray raw;
@@ -139,6 +145,8 @@ class Node {
   }
 
   gridcore_mapper *mapper_ = nullptr;
+  std::vector<uint8_t> compact_;
+  size_t dropped_ = 0;
   std::vector<ros::Publisher> grids_;
   ros::Publisher raw_;
   ros::Subscriber sub_;

@@ -280,7 +280,8 @@ gridcore_status gridcore_mapper_stats(const gridcore_mapper *mapper, gridcore_st
 
 /*
  Creates a label encoder: 12 MB of class counts, allocated here once and reused by every
- `gridcore_encoder_encode`. Free it with `gridcore_encoder_free`.
+ `gridcore_encoder_encode` (which clears only the cells its scan touched). Free it with
+ `gridcore_encoder_free`.
 
  # Safety
  `out` must be writable.

@@ -173,6 +173,16 @@ fn bad_input_returns_status_codes_under_asan_and_ubsan() {
 }
 
 #[test]
+fn the_ros_nodes_cloud_check_refuses_malformed_clouds_under_asan() {
+    let Some(b) = built() else { return };
+    let out = run(
+        &mut Command::new(b.asan.join("cloud_check_test")),
+        "cloud_check_test (ASan + UBSan)",
+    );
+    assert!(out.contains(" passed, 0 failed"), "{out}");
+}
+
+#[test]
 fn minimal_equals_semgrid_layers_in_both_modes_under_asan() {
     let Some(b) = built() else { return };
     for (mode, expected) in [("exact", &b.expected), ("polar", &b.expected_polar)] {
@@ -407,13 +417,13 @@ fn ros1_node_publishes_the_layers_of_each_cloud() {
     publisher
         .arg(root().join("cpp_examples/ros/publish_scan.py"))
         .arg(&b.scan)
-        .args(["points", "velodyne", "20"]);
+        .args(["points", "velodyne", "20", "hostile"]);
     group.0.push(spawn(publisher, "publisher"));
     let mut check = Command::new(py);
     check
         .arg(root().join("cpp_examples/ros/check_grids.py"))
         .arg(&b.expected)
-        .args(["grid", "velodyne", "45"]);
+        .args(["grid", "velodyne", "45", "hostile"]);
     env(&mut check);
     let mut checker = check
         .stdout(Stdio::piped())

@@ -1,6 +1,9 @@
 #!/usr/bin/env python3
 """Waits for the gridcore node's output and checks it against the layers that `semgrid layers`
-wrote for the same scan. Usage: check_grids.py EXPECTED.npy PREFIX FRAME_ID TIMEOUT_S
+wrote for the same scan. Usage: check_grids.py EXPECTED.npy PREFIX FRAME_ID TIMEOUT_S [hostile]
+With `hostile` (the publisher's hostile mode) it also needs the layers of the row-padded cloud
+(frame FRAME_ID + '_padded') equal to the scan's, good clouds after the bad ones, and nothing
+published for any bad cloud (frame 'bad').
 Prints 'N passed, M failed' and exits non-zero on any failure."""
 import math
 import re
@@ -38,6 +41,7 @@ def same(a, b):
 
 def main():
     expected_path, prefix, frame, timeout = sys.argv[1], sys.argv[2], sys.argv[3], float(sys.argv[4])
+    hostile = len(sys.argv) > 5 and sys.argv[5] == "hostile"
     expected = read_npy_f32(expected_path)
     rospy.init_node("check_grids", anonymous=True)
     results = []
@@ -46,14 +50,35 @@ def main():
         results.append(ok)
         print(("ok   " if ok else "FAIL ") + what, flush=True)
 
-    raw = rospy.wait_for_message(prefix + "/layers", Float32MultiArray, timeout=timeout)
-    check([d.size for d in raw.layout.dim] == [LAYERS, ROWS, COLS], "raw layers have dims 5 x 501 x 1001")
-    check(len(raw.data) == len(expected), "raw layers have 5 * 501 * 1001 values")
-    differ = sum(1 for a, b in zip(raw.data, expected) if not same(a, b))
-    check(differ == 0, "raw layers equal `semgrid layers` (%d values differ)" % differ)
+    # Every layers message, by frame id, in the order they come.
+    seen = []
+    rospy.Subscriber(prefix + "/layers", Float32MultiArray, lambda m: seen.append(m), queue_size=100)
+    # The frame id travels only in the OccupancyGrids' headers: record those of one layer.
+    frames = []
+    rospy.Subscriber(prefix + "/" + NAMES[0], OccupancyGrid, lambda g: frames.append(g.header.frame_id), queue_size=100)
+    wanted = {frame, frame + "_padded"} if hostile else {frame}
+    deadline = rospy.Time.now() + rospy.Duration(timeout)
+    # In hostile mode, wait for a padded cloud and for a good cloud after it (after bad ones).
+    while not rospy.is_shutdown() and rospy.Time.now() < deadline:
+        if wanted <= set(frames) and (not hostile or frames[-1] == frame and len(frames) >= 3):
+            break
+        rospy.sleep(0.1)
+    check(wanted <= set(frames), "grids published for frames %s (got %s)" % (sorted(wanted), sorted(set(frames))))
+    if hostile:
+        check("bad" not in frames, "no grid published for a malformed cloud")
+    check(len(seen) > 0, "raw layers published")
+    if not seen:
+        print("ros: %d passed, %d failed" % (results.count(True), results.count(False)))
+        sys.exit(1)
+    # Every raw layers message equals the scan's: the plain cloud and the padded one alike.
+    for k, raw in enumerate(list(seen)[-6:]):
+        check([d.size for d in raw.layout.dim] == [LAYERS, ROWS, COLS], "raw layers %d have dims 5 x 501 x 1001" % k)
+        check(len(raw.data) == len(expected), "raw layers %d have 5 * 501 * 1001 values" % k)
+        differ = sum(1 for a, b in zip(raw.data, expected) if not same(a, b))
+        check(differ == 0, "raw layers %d equal `semgrid layers` (%d values differ)" % (k, differ))
     for l, name in enumerate(NAMES):
         g = rospy.wait_for_message(prefix + "/" + name, OccupancyGrid, timeout=timeout)
-        check(g.header.frame_id == frame, "%s: frame id %r" % (name, g.header.frame_id))
+        check(g.header.frame_id in wanted, "%s: frame id %r" % (name, g.header.frame_id))
         check((g.info.width, g.info.height) == (COLS, ROWS) and abs(g.info.resolution - 0.1) < 1e-6, "%s: 1001 x 501 cells of 0.1 m" % name)
         # OccupancyGrid row 0 is -y: gridcore row 500. Unknown (-1) exactly where there is no data.
         known = sum(1 for v in g.data if v >= 0)

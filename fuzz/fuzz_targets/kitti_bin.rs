@@ -1,37 +1,31 @@
 //! The KITTI `.bin` reader and both mapper modes on arbitrary bytes: either an error or a map,
-//! never a panic, and the stats always account for every point.
+//! never a panic, and the stats always account for every point. The storage is made once and
+//! reused; the polar mode (a few milliseconds per scan for its remap of every cell) runs now and
+//! then (`now_and_then!` in `common.rs`), the exact mode on every input.
 #![no_main]
 
-use gridcore::{
-    GridMapper, MapperConfig, PolarConfig, PolarGrid, PolarLut, StridedPoints, LAYERS_LEN,
-    SCRATCH_LEN,
-};
+#[macro_use]
+#[path = "common.rs"]
+mod common;
+
+use gridcore::{GridMapper, MapperConfig, PolarConfig, PolarGrid, PolarLut, StridedPoints};
 use libfuzzer_sys::fuzz_target;
 use std::sync::{Mutex, OnceLock};
 
-type Mapper = GridMapper<Vec<f32>, Vec<u32>>;
-
 struct State {
-    mapper: Mapper,
-    lut: PolarLut<Vec<u32>>,
-    grid: PolarGrid<Vec<f32>>,
+    mapper: GridMapper<Box<[f32]>, Box<[u32]>>,
+    lut: PolarLut<Box<[u32]>>,
+    grid: PolarGrid<Box<[f32]>>,
 }
 
 fn state() -> &'static Mutex<State> {
     static S: OnceLock<Mutex<State>> = OnceLock::new();
     S.get_or_init(|| {
         let cfg = PolarConfig::default();
-        let lut_len = PolarLut::<Vec<u32>>::required_len(cfg).unwrap();
-        let grid_len = PolarGrid::<Vec<f32>>::required_len(cfg).unwrap();
         Mutex::new(State {
-            mapper: GridMapper::new(
-                vec![0.0; LAYERS_LEN],
-                vec![0; SCRATCH_LEN],
-                MapperConfig::default(),
-            )
-            .unwrap(),
-            lut: PolarLut::build(vec![0; lut_len], cfg).unwrap(),
-            grid: PolarGrid::new(vec![0.0; grid_len], cfg).unwrap(),
+            mapper: GridMapper::new_boxed(MapperConfig::default()).unwrap(),
+            lut: PolarLut::new_boxed(cfg).unwrap(),
+            grid: PolarGrid::new_boxed(cfg).unwrap(),
         })
     })
 }
@@ -43,8 +37,10 @@ fuzz_target!(|data: &[u8]| {
     };
     let mut s = state().lock().unwrap();
     let State { mapper, lut, grid } = &mut *s;
-    let a = mapper.compute_exact(&points);
-    let b = mapper.compute_polar(&points, lut, grid).unwrap();
-    assert_eq!(a, b);
+    let a = mapper.compute_exact(&points).unwrap();
     assert_eq!(a.used + a.outside_grid + a.skipped_non_finite, points.len());
+    if now_and_then!(64) {
+        let b = mapper.compute_polar(&points, lut, grid).unwrap();
+        assert_eq!(a, b);
+    }
 });

@@ -1,10 +1,19 @@
 //! The mapper on arbitrary strided layouts, counts and buffers (as a C caller might pass
-//! them): `StridedPoints::new` refuses what does not fit, and what it accepts maps without
-//! panicking.
+//! them), in both modes: `StridedPoints::new` refuses what does not fit, and what it accepts
+//! maps without panicking, the stats accounting for every point. Storage is made once; the
+//! polar mode (its remap costs a few milliseconds) and a new height offset (14 MB to
+//! re-initialise) run now and then (`now_and_then!` in `common.rs`).
 #![no_main]
 
+#[macro_use]
+#[path = "common.rs"]
+mod common;
+
 use arbitrary::Arbitrary;
-use gridcore::{GridMapper, MapperConfig, PointLayout, StridedPoints, LAYERS_LEN, SCRATCH_LEN};
+use gridcore::{
+    GridMapper, MapperConfig, PointLayout, PolarConfig, PolarGrid, PolarLut, StridedPoints,
+    LAYERS_LEN, SCRATCH_LEN,
+};
 use libfuzzer_sys::fuzz_target;
 use std::sync::{Mutex, OnceLock};
 
@@ -21,6 +30,13 @@ struct Case {
     data: Vec<u8>,
 }
 
+struct Bufs {
+    /// `None` only while its storage moves to a mapper with a new height offset.
+    mapper: Option<GridMapper<Vec<f32>, Vec<u32>>>,
+    lut: PolarLut<Box<[u32]>>,
+    grid: PolarGrid<Box<[f32]>>,
+}
+
 fuzz_target!(|case: Case| {
     let layout = PointLayout {
         stride: usize::from(case.stride),
@@ -32,17 +48,42 @@ fuzz_target!(|case: Case| {
     let Ok(points) = StridedPoints::new(&case.data, usize::from(case.count), layout) else {
         return;
     };
-    static SCRATCH: OnceLock<Mutex<(Vec<f32>, Vec<u32>)>> = OnceLock::new();
-    let mut bufs = SCRATCH
-        .get_or_init(|| Mutex::new((vec![0.0; LAYERS_LEN], vec![0; SCRATCH_LEN])))
+    static BUFS: OnceLock<Mutex<Bufs>> = OnceLock::new();
+    let mut bufs = BUFS
+        .get_or_init(|| {
+            Mutex::new(Bufs {
+                mapper: Some(
+                    GridMapper::new(
+                        vec![0.0; LAYERS_LEN],
+                        vec![0; SCRATCH_LEN],
+                        MapperConfig::default(),
+                    )
+                    .unwrap(),
+                ),
+                lut: PolarLut::new_boxed(PolarConfig::default()).unwrap(),
+                grid: PolarGrid::new_boxed(PolarConfig::default()).unwrap(),
+            })
+        })
         .lock()
         .unwrap();
-    let (layers, scratch) = &mut *bufs;
-    let config = MapperConfig::default().with_height_offset(case.height_offset);
-    let Ok(mut mapper) = GridMapper::new(&mut layers[..], &mut scratch[..], config) else {
-        assert!(!case.height_offset.is_finite());
-        return;
+    let Bufs { mapper, lut, grid } = &mut *bufs;
+    // A new height offset re-initialises the 14 MB of storage, now and then (the mapper then
+    // keeps that offset for the inputs after it).
+    if now_and_then!(128) {
+        let config = MapperConfig::default().with_height_offset(case.height_offset);
+        if !case.height_offset.is_finite() {
+            let refused = GridMapper::new(Vec::<f32>::new(), Vec::<u32>::new(), config);
+            assert_eq!(refused.err(), Some(gridcore::Error::InvalidConfig));
+            return;
+        }
+        let (layers, scratch) = mapper.take().unwrap().into_parts();
+        *mapper = Some(GridMapper::new(layers, scratch, config).unwrap());
+    }
+    let mapper = mapper.as_mut().unwrap();
+    let s = if now_and_then!(64) {
+        mapper.compute_polar(&points, lut, grid).unwrap()
+    } else {
+        mapper.compute_exact(&points).unwrap()
     };
-    let s = mapper.compute_exact(&points);
     assert_eq!(s.used + s.outside_grid + s.skipped_non_finite, points.len());
 });

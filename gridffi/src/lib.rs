@@ -224,7 +224,15 @@ impl<T> Registry<T> {
 
 static MAPPERS: Registry<Mutex<MapperState>> = Registry::new();
 static TABLES: Registry<Lut> = Registry::new();
-static ENCODERS: Registry<Mutex<ClassCounts<Box<[u16]>>>> = Registry::new();
+static ENCODERS: Registry<Mutex<EncoderState>> = Registry::new();
+
+/// What an encoder handle stands for: class counts kept all zero between calls.
+struct EncoderState {
+    counts: ClassCounts<Box<[u16]>>,
+    /// Set while a call may have left counts behind (a panic inside one): the next call then
+    /// clears all 12 MB instead of the cells its points touched.
+    dirty: bool,
+}
 
 /// Returns early with `InvalidHandle` unless `$h` is a live handle of `$registry`; else the
 /// object.
@@ -620,7 +628,8 @@ pub unsafe extern "C" fn gridcore_mapper_stats(
 }
 
 /// Creates a label encoder: 12 MB of class counts, allocated here once and reused by every
-/// `gridcore_encoder_encode`. Free it with `gridcore_encoder_free`.
+/// `gridcore_encoder_encode` (which clears only the cells its scan touched). Free it with
+/// `gridcore_encoder_free`.
 ///
 /// # Safety
 /// `out` must be writable.
@@ -630,8 +639,12 @@ pub unsafe extern "C" fn gridcore_encoder_new(out: *mut *mut gridcore_encoder) -
         non_null!(out);
         match ClassCounts::new_boxed() {
             Ok(counts) => {
+                let state = EncoderState {
+                    counts,
+                    dirty: false,
+                };
                 // SAFETY: out checked non-null.
-                unsafe { *out = ENCODERS.insert(Mutex::new(counts)) };
+                unsafe { *out = ENCODERS.insert(Mutex::new(state)) };
                 gridcore_status::Ok
             }
             Err(e) => e.into(),
@@ -700,19 +713,33 @@ pub unsafe extern "C" fn gridcore_encoder_encode(
         // Only the grid is written, whatever `len` says beyond it.
         // SAFETY: out writable for len >= CELLS bytes.
         let out = unsafe { std::slice::from_raw_parts_mut(out, CELLS) };
-        let mut counts = lock(&object);
-        counts.clear();
-        if let Err(e) = counts.add_points(&pts, labels, &LabelMap::default(), None, Select::All) {
-            return e.into();
+        let mut state = lock(&object);
+        if state.dirty {
+            state.counts.clear();
         }
-        match counts.encode(out) {
+        state.dirty = true;
+        let counts = &mut state.counts;
+        let status = match counts
+            .add_points(&pts, labels, &LabelMap::default(), None, Select::All)
+            .and_then(|_| counts.encode(out))
+        {
             Ok(n) => {
                 // SAFETY: checked non-null.
                 unsafe { *out_labelled = n };
                 gridcore_status::Ok
             }
             Err(e) => e.into(),
-        }
+        };
+        // Back to all zero by clearing the cells this scan's points fell in (what add_points
+        // counted), not the whole 12 MB.
+        let touched = pts
+            .iter()
+            .filter(|p| p.is_finite())
+            .filter_map(|p| gridcore::cell_of(p.x, p.y))
+            .map(|c| c.linear());
+        counts.clear_cells(touched);
+        state.dirty = false;
+        status
     })
 }
 
@@ -752,7 +779,10 @@ mod tests {
 
     #[test]
     fn the_committed_header_is_what_cbindgen_generates() {
+        // Into a temporary file and compared here: `cbindgen --verify` rewrites the file it
+        // checks, so a second run would pass on the header the first one regenerated.
         let root = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
+        let fresh = std::env::temp_dir().join(format!("gridcore-{}.h", std::process::id()));
         let out = std::process::Command::new("cbindgen")
             .current_dir(root)
             .args([
@@ -760,21 +790,34 @@ mod tests {
                 "gridffi/cbindgen.toml",
                 "--crate",
                 "gridffi",
-                "--output",
-                "include/gridcore.h",
-                "--verify",
+                "--quiet",
             ])
+            .arg("--output")
+            .arg(&fresh)
             .output();
         match out {
             Err(_) => {
                 use std::io::Write;
+                assert!(
+                    std::env::var("CI").as_deref() != Ok("true"),
+                    "cbindgen not installed (CI=true: every dependency must be there)"
+                );
                 let _ = writeln!(std::io::stderr(), "NOTICE: cbindgen not installed; header check skipped (apt-get install cbindgen)");
             }
-            Ok(o) => assert!(
-                o.status.success(),
-                "include/gridcore.h differs from a fresh cbindgen run; regenerate it:\n  cbindgen --config gridffi/cbindgen.toml --crate gridffi --output include/gridcore.h\n{}",
-                String::from_utf8_lossy(&o.stderr)
-            ),
+            Ok(o) => {
+                assert!(
+                    o.status.success(),
+                    "cbindgen failed:\n{}",
+                    String::from_utf8_lossy(&o.stderr)
+                );
+                let generated = std::fs::read(&fresh).unwrap();
+                let _ = std::fs::remove_file(&fresh);
+                let committed = std::fs::read(format!("{root}/include/gridcore.h")).unwrap();
+                assert!(
+                    generated == committed,
+                    "include/gridcore.h differs from a fresh cbindgen run; regenerate it:\n  cbindgen --config gridffi/cbindgen.toml --crate gridffi --output include/gridcore.h"
+                );
+            }
         }
     }
 
