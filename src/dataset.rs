@@ -137,6 +137,9 @@ pub struct DatasetSummary {
     pub seconds: f64,
     /// The manifest of all shards found in the output.
     pub merged: Manifest,
+    /// Temporary files of killed runs removed at the start (see
+    /// [`crate::io::remove_dead_temp_files`]).
+    pub removed_temp_files: Vec<PathBuf>,
 }
 
 fn scan_dir(out: &Path, seq: &str, what: &str) -> PathBuf {
@@ -181,6 +184,9 @@ pub fn run(opts: &DatasetOptions, progress: &dyn Fn(u64) -> ProgressBar) -> Resu
         compress: opts.compress,
     };
     check_settings(&opts.out, &settings)?;
+    // A killed run (SIGKILL, power loss) leaves the temporary files it was writing; those of a
+    // shard still running into the same folder stay.
+    let removed_temp_files = crate::io::remove_dead_temp_files(&opts.out)?;
 
     let names = match &opts.sequences {
         Some(v) => v.clone(),
@@ -308,6 +314,7 @@ pub fn run(opts: &DatasetOptions, progress: &dyn Fn(u64) -> ProgressBar) -> Resu
         skipped,
         seconds,
         merged,
+        removed_temp_files,
     })
 }
 

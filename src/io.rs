@@ -31,8 +31,109 @@ pub fn read_scan_bytes(path: &Path) -> Result<Vec<u8>> {
     Ok(bytes)
 }
 
+/// The host name as temporary-file names carry it: `[A-Za-z0-9-]` only, at most 64 bytes.
+fn host_tag() -> String {
+    let raw = std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .or_else(|_| std::env::var("HOSTNAME"))
+        .unwrap_or_default();
+    let tag: String = raw
+        .trim()
+        .chars()
+        .map(|c| if c.is_ascii_alphanumeric() { c } else { '-' })
+        .take(64)
+        .collect();
+    if tag.is_empty() {
+        "host".to_string()
+    } else {
+        tag
+    }
+}
+
+/// Prefix of this process's temporary files: `.semgrid-<pid>@<host>.` (then random characters
+/// and `.part`), so that a later run can tell a dead run's leftovers from a live one's.
+fn temp_prefix() -> &'static str {
+    static PREFIX: std::sync::OnceLock<String> = std::sync::OnceLock::new();
+    PREFIX.get_or_init(|| format!(".semgrid-{}@{}.", std::process::id(), host_tag()))
+}
+
+/// The process id and host a temporary file name of [`write_atomic`] names, if it is one.
+fn temp_owner(name: &str) -> Option<(u32, &str)> {
+    let rest = name.strip_prefix(".semgrid-")?.strip_suffix(".part")?;
+    let (pid, rest) = rest.split_once('@')?;
+    let (host, _random) = rest.rsplit_once('.')?;
+    Some((pid.parse().ok()?, host))
+}
+
+/// Whether process `pid` runs on this machine (any process, ours or not).
+fn process_alive(pid: u32) -> bool {
+    #[cfg(unix)]
+    {
+        let Ok(pid) = libc::pid_t::try_from(pid) else {
+            return false;
+        };
+        // SAFETY: kill(2) with signal 0 only checks whether the process exists.
+        let r = unsafe { libc::kill(pid, 0) };
+        r == 0 || std::io::Error::last_os_error().raw_os_error() != Some(libc::ESRCH)
+    }
+    #[cfg(not(unix))]
+    {
+        // No way to tell here: never take another run's file for a dead one.
+        let _ = pid;
+        true
+    }
+}
+
+/// Removes, under `root` (recursively), the temporary files of [`write_atomic`] left by runs
+/// that were killed before they could rename them: those whose process, on this host, no longer
+/// exists. Files of a live process (another `--shard` writing into the same folder), of another
+/// host (a shared file system) or without an owner in their name are left alone. Returns the
+/// paths removed.
+pub fn remove_dead_temp_files(root: &Path) -> Result<Vec<PathBuf>> {
+    let host = host_tag();
+    let mut removed = Vec::new();
+    let mut dirs = vec![root.to_path_buf()];
+    while let Some(dir) = dirs.pop() {
+        let entries = match std::fs::read_dir(&dir) {
+            Ok(e) => e,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => continue,
+            Err(e) => return Err(e).with_context(|| format!("{}: cannot list", dir.display())),
+        };
+        for entry in entries {
+            let entry = entry.with_context(|| format!("{}: cannot list", dir.display()))?;
+            let path = entry.path();
+            let kind = entry
+                .file_type()
+                .with_context(|| format!("{}: cannot stat", path.display()))?;
+            if kind.is_dir() {
+                dirs.push(path);
+                continue;
+            }
+            let name = entry.file_name();
+            let Some((pid, owner_host)) = name.to_str().and_then(temp_owner) else {
+                continue;
+            };
+            if owner_host != host || pid == std::process::id() || process_alive(pid) {
+                continue;
+            }
+            match std::fs::remove_file(&path) {
+                Ok(()) => removed.push(path),
+                // Renamed or removed by its owner in the meantime.
+                Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+                Err(e) => {
+                    return Err(e).with_context(|| format!("{}: cannot remove", path.display()))
+                }
+            }
+        }
+    }
+    removed.sort();
+    Ok(removed)
+}
+
 /// Writes a file through a temporary file in the same directory, renamed into place once
-/// complete: a crash or error leaves either the old file or none, never a partial one.
+/// complete: a crash or error leaves either the old file or none, never a partial one. The
+/// temporary file's name carries this process's id and host
+/// (`.semgrid-<pid>@<host>.XXXXXX.part`): [`remove_dead_temp_files`] clears those of a killed
+/// run.
 pub fn write_atomic(path: &Path, write: impl FnOnce(&mut dyn Write) -> Result<()>) -> Result<()> {
     let dir = match path.parent() {
         Some(d) if !d.as_os_str().is_empty() => d,
@@ -41,7 +142,7 @@ pub fn write_atomic(path: &Path, write: impl FnOnce(&mut dyn Write) -> Result<()
     std::fs::create_dir_all(dir)
         .with_context(|| format!("{}: cannot create directory", dir.display()))?;
     let mut builder = tempfile::Builder::new();
-    builder.prefix(".semgrid-").suffix(".part");
+    builder.prefix(temp_prefix()).suffix(".part");
     #[cfg(unix)]
     {
         // Finished files get the usual rw-r--r--, not the temporary file's private 0600.
@@ -68,6 +169,38 @@ pub fn write_atomic(path: &Path, write: impl FnOnce(&mut dyn Write) -> Result<()
 /// The name of the one array in the `.npz` files written here (NumPy's name for a positional
 /// array of `savez_compressed`).
 pub const NPZ_ARRAY: &str = "arr_0.npy";
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn temp_names_carry_their_owner() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("a.npy");
+        let mut seen = None;
+        write_atomic(&path, |w| {
+            // The temporary file exists while the writer runs.
+            let names: Vec<String> = std::fs::read_dir(dir.path())
+                .unwrap()
+                .map(|e| e.unwrap().file_name().into_string().unwrap())
+                .collect();
+            seen = names.into_iter().find(|n| n.ends_with(".part"));
+            w.write_all(b"x")?;
+            Ok(())
+        })
+        .unwrap();
+        let name = seen.expect("a .part file while writing");
+        let (pid, host) = temp_owner(&name).expect("an owner in the name");
+        assert_eq!((pid, host), (std::process::id(), host_tag().as_str()));
+        assert_eq!(
+            temp_owner(".semgrid-12@a.b-c.X1y2Z3.part"),
+            Some((12, "a.b-c"))
+        );
+        assert_eq!(temp_owner(".semgrid-abc123.part"), None);
+        assert_eq!(temp_owner("layers.npy"), None);
+    }
+}
 
 /// Array file formats: plain `.npy`, or `.npz` (zip, deflate level 1): about 4x smaller for
 /// layers (mostly NaN) and 6-12x for ground truth (mostly 255).

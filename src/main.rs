@@ -614,6 +614,13 @@ fn label_map(config: &Option<PathBuf>) -> Result<gridcore::LabelMap> {
 
 fn dataset(opts: &semgrid::dataset::DatasetOptions) -> Result<()> {
     let s = semgrid::dataset::run(opts, &|n| bar(n, "scans"))?;
+    if !s.removed_temp_files.is_empty() {
+        eprintln!(
+            "removed {} temporary file(s) of a killed run, e.g. {}",
+            s.removed_temp_files.len(),
+            s.removed_temp_files[0].display()
+        );
+    }
     let rate = if s.seconds > 0.0 {
         s.computed as f64 / s.seconds
     } else {

@@ -623,6 +623,111 @@ fn shards_merge_into_the_same_dataset_and_reruns_resume() {
     );
 }
 
+/// Every `.part` file under `dir`, recursively.
+fn part_files(dir: &Path) -> Vec<PathBuf> {
+    let mut found = Vec::new();
+    let mut dirs = vec![dir.to_path_buf()];
+    while let Some(d) = dirs.pop() {
+        for e in std::fs::read_dir(&d).into_iter().flatten().flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                dirs.push(p);
+            } else if p.extension().is_some_and(|x| x == "part") {
+                found.push(p);
+            }
+        }
+    }
+    found.sort();
+    found
+}
+
+/// This machine's name as semgrid's temporary file names carry it (README, "Datasets"): the
+/// kernel's host name with every character but `[A-Za-z0-9-]` turned into `-`.
+fn host_tag() -> String {
+    let raw = std::fs::read_to_string("/proc/sys/kernel/hostname").unwrap_or_default();
+    raw.trim()
+        .chars()
+        .map(|c| if c.is_ascii_alphanumeric() { c } else { '-' })
+        .take(64)
+        .collect()
+}
+
+#[cfg(target_os = "linux")]
+#[test]
+fn a_killed_dataset_run_leaves_no_temp_files_after_resume_but_a_live_shards_stay() {
+    use std::time::{Duration, Instant};
+    let (t, root, full) = dataset_fixture();
+    let host = host_tag();
+    // A process that has exited and been reaped: its pid names no process now.
+    let mut gone = Command::new("true").spawn().unwrap();
+    gone.wait().unwrap();
+    // A live process standing for a shard still writing into the same folder.
+    let mut live = Command::new("sleep").arg("60").spawn().unwrap();
+    let mut left_by_kills = 0;
+    // Kill points: after a fixed time (0 = none), or as soon as the n-th distinct temporary file
+    // is seen (a kill in the middle of a write).
+    for (delay_ms, nth_part) in [(100u64, 0usize), (1000, 0), (0, 1), (0, 4), (0, 9)] {
+        let out = t.path().join(format!("killed-{delay_ms}ms-{nth_part}"));
+        let mut child = Command::new(env!("CARGO_BIN_EXE_semgrid"))
+            .args(["dataset", s(root), "-o", s(&out), "--dense", "--jobs", "2"])
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        let start = Instant::now();
+        let mut seen = std::collections::BTreeSet::new();
+        while start.elapsed() < Duration::from_millis(delay_ms)
+            || (nth_part > 0 && seen.len() < nth_part && start.elapsed() < Duration::from_secs(60))
+        {
+            seen.extend(part_files(&out));
+            if nth_part == 0 {
+                std::thread::sleep(Duration::from_millis(5));
+            }
+        }
+        child.kill().unwrap(); // SIGKILL: no destructor runs, temporary files stay
+        child.wait().unwrap();
+        left_by_kills += part_files(&out).len();
+        // Leftovers of a dead run and of a live one, as their names record them.
+        let dir = out.join("sequences/00/layers");
+        std::fs::create_dir_all(&dir).unwrap();
+        let dead = dir.join(format!(".semgrid-{}@{host}.Ab12Cd.part", gone.id()));
+        let alive = dir.join(format!(".semgrid-{}@{host}.Ef34Gh.part", live.id()));
+        let elsewhere = dir.join(format!(".semgrid-{}@other-host-x.Ij56Kl.part", gone.id()));
+        for f in [&dead, &alive, &elsewhere] {
+            std::fs::write(f, [0u8; 64]).unwrap();
+        }
+        let out_text = semgrid(&["dataset", s(root), "-o", s(&out), "--dense", "--jobs", "2"]);
+        assert!(
+            out_text.status.success(),
+            "resume after a kill at {delay_ms} ms / temporary file {nth_part} failed"
+        );
+        let err = String::from_utf8_lossy(&out_text.stderr);
+        assert!(err.contains("temporary file(s) of a killed run"), "{err}");
+        let mut kept = vec![alive.clone(), elsewhere.clone()];
+        kept.sort();
+        assert_eq!(
+            part_files(&out),
+            kept,
+            "after a kill at {delay_ms} ms / temporary file {nth_part}: only the live process's and the other host's temporary files may stay"
+        );
+        for k in 0..6 {
+            for what in ["layers", "sparse_gt", "dense_gt"] {
+                let f = format!("sequences/00/{what}/{k:06}.npy");
+                assert!(
+                    std::fs::read(out.join(&f)).unwrap() == std::fs::read(full.join(&f)).unwrap(),
+                    "{f} after a kill at {delay_ms} ms / temporary file {nth_part} differs from an uninterrupted run"
+                );
+            }
+        }
+    }
+    live.kill().unwrap();
+    live.wait().unwrap();
+    // Kills during a write left real temporary files behind (how many depends on where each
+    // landed), not only the planted ones.
+    assert!(left_by_kills > 0, "no kill landed during a write");
+    eprintln!("the kills left {left_by_kills} temporary file(s) in all");
+}
+
 /// The 12-class id of a SemanticKITTI raw label, from the label table of the README (not
 /// gridcore's map): 255 for unlabeled and unknown labels.
 fn class_of_raw(raw: u32) -> u8 {
