@@ -25,10 +25,13 @@ gridcore_example(minimal minimal.cpp)
 gridcore_example(bad_input bad_input.cpp)
 gridcore_example(cloud_check_test cloud_check_test.cpp)
 
-# The same minimal example against the shared library.
-add_executable(minimal_shared minimal.cpp)
-target_compile_options(minimal_shared PRIVATE ${strict_warnings})
-target_link_libraries(minimal_shared PRIVATE gridcore::shared)
+# The same minimal example against the shared library (in the plain build: a sanitized
+# libgridcore.so needs a sanitized program to load it).
+if(NOT GRIDCORE_EXAMPLES_SANITIZE)
+  add_executable(minimal_shared minimal.cpp)
+  target_compile_options(minimal_shared PRIVATE ${strict_warnings})
+  target_link_libraries(minimal_shared PRIVATE gridcore::shared)
+endif()
 
 find_package(PCL 1.10 QUIET COMPONENTS common io)
 if(PCL_FOUND)

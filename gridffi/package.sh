@@ -5,17 +5,36 @@
 #   PREFIX/lib/cmake/gridcore/gridcoreConfig.cmake (+ ConfigVersion)   find_package(gridcore)
 #   PREFIX/lib/pkgconfig/gridcore.pc                                     pkg-config gridcore
 # Usage: gridffi/package.sh [PREFIX]   (default: target/gridcore-pkg, the "build tree" package)
+# GRIDCORE_SANITIZE=address builds the library with AddressSanitizer (nightly Rust,
+# -Zsanitizer=address) for linking into programs built with -fsanitize=address.
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 prefix=$(realpath -m "${1:-$root/target/gridcore-pkg}")
 target_dir=${CARGO_TARGET_DIR:-$root/target}
 version=$(sed -n 's/^version = "\(.*\)"/\1/p' "$root/gridffi/Cargo.toml" | head -1)
 
-cargo build --release -p gridffi --manifest-path "$root/Cargo.toml"
+case "${GRIDCORE_SANITIZE:-}" in
+"")
+    cargo build --release -p gridffi --manifest-path "$root/Cargo.toml"
+    lib_dir=$target_dir/release
+    ;;
+address)
+    # A target triple keeps the flag off build scripts; a target dir of its own keeps the
+    # instrumented build apart from the plain one.
+    host=$(rustc -vV | sed -n 's/^host: //p')
+    RUSTFLAGS="-Zsanitizer=address" cargo +nightly build --release -p gridffi \
+        --manifest-path "$root/Cargo.toml" --target "$host" --target-dir "$target_dir/asan"
+    lib_dir=$target_dir/asan/$host/release
+    ;;
+*)
+    echo "GRIDCORE_SANITIZE=$GRIDCORE_SANITIZE: only 'address' is supported" >&2
+    exit 2
+    ;;
+esac
 mkdir -p "$prefix/include" "$prefix/lib/cmake/gridcore" "$prefix/lib/pkgconfig"
 install -m 644 "$root/include/gridcore.h" "$prefix/include/gridcore.h"
-install -m 644 "$target_dir/release/libgridffi.a" "$prefix/lib/libgridcore.a"
-install -m 755 "$target_dir/release/libgridffi.so" "$prefix/lib/libgridcore.so"
+install -m 644 "$lib_dir/libgridffi.a" "$prefix/lib/libgridcore.a"
+install -m 755 "$lib_dir/libgridffi.so" "$prefix/lib/libgridcore.so"
 
 # What Rust's std needs from the system when linking the static library on Linux.
 static_libs="pthread;dl;m;rt;util"

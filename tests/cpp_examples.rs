@@ -1,6 +1,7 @@
 //! The C++ examples are tests: gridffi is packaged, the CMake project in `cpp_examples/` is
-//! built twice (plain, and with AddressSanitizer + UBSan) with -Wall -Wextra -Wpedantic
-//! -Werror, and each example runs and is compared with `semgrid layers` on the same scan.
+//! built twice (plain, and with AddressSanitizer + UBSan, linked against a libgridcore built
+//! with AddressSanitizer by nightly Rust) with -Wall -Wextra -Wpedantic -Werror, and each
+//! example runs and is compared with `semgrid layers` on the same scan.
 //! Needs cmake (and libpcl-dev, Debian's ROS 1 packages for those examples): `.ci/run` installs
 //! them; where a tool is missing the test prints a notice and skips that part, and under
 //! `CI=true` it fails instead.
@@ -81,8 +82,33 @@ fn built() -> Option<&'static Built> {
                 .arg(&pkg),
             "gridffi/package.sh",
         );
+        // The sanitizer build links a libgridcore built with AddressSanitizer too (nightly
+        // Rust), so that the Rust side of every call is checked, not only the C++ side.
+        let asan_pkg = target_dir().join("gridcore-pkg-asan");
+        let nightly = Command::new("cargo")
+            .args(["+nightly", "--version"])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .status()
+            .is_ok_and(|s| s.success());
+        let asan_lib = if nightly {
+            run(
+                Command::new("bash")
+                    .arg(root().join("gridffi/package.sh"))
+                    .arg(&asan_pkg)
+                    .env("GRIDCORE_SANITIZE", "address"),
+                "GRIDCORE_SANITIZE=address gridffi/package.sh",
+            );
+            &asan_pkg
+        } else {
+            notice("no nightly Rust toolchain; the sanitizer build links the plain libgridcore (rustup toolchain install nightly)");
+            &pkg
+        };
         let mut dirs = Vec::new();
-        for (name, sanitize) in [("cpp-build", "OFF"), ("cpp-build-asan", "ON")] {
+        for (name, sanitize, prefix) in [
+            ("cpp-build", "OFF", &pkg),
+            ("cpp-build-asan", "ON", asan_lib),
+        ] {
             let dir = target_dir().join(name);
             run(
                 Command::new("cmake")
@@ -90,7 +116,12 @@ fn built() -> Option<&'static Built> {
                     .arg(root().join("cpp_examples"))
                     .arg("-B")
                     .arg(&dir)
-                    .arg(format!("-DCMAKE_PREFIX_PATH={}", pkg.display()))
+                    .arg(format!("-DCMAKE_PREFIX_PATH={}", prefix.display()))
+                    // Explicitly: a cached gridcore_DIR would outlive a change of prefix.
+                    .arg(format!(
+                        "-Dgridcore_DIR={}",
+                        prefix.join("lib/cmake/gridcore").display()
+                    ))
                     .arg("-DCMAKE_BUILD_TYPE=Release")
                     .arg(format!("-DGRIDCORE_EXAMPLES_SANITIZE={sanitize}")),
                 "cmake configure",
@@ -223,21 +254,24 @@ fn minimal_is_clean_under_valgrind() {
     if !have("valgrind") {
         return notice("valgrind not installed; skipped");
     }
-    let out = tempfile::tempdir().unwrap();
-    run(
-        Command::new("valgrind")
-            .args([
-                "--error-exitcode=1",
-                "--leak-check=full",
-                "--errors-for-leak-kinds=definite",
-                "-q",
-            ])
-            .arg(b.plain.join("minimal"))
-            .arg(&b.scan)
-            .arg(out.path()),
-        "minimal under valgrind",
-    );
-    same_layers(out.path(), &b.expected);
+    for (mode, expected) in [("exact", &b.expected), ("polar", &b.expected_polar)] {
+        let out = tempfile::tempdir().unwrap();
+        run(
+            Command::new("valgrind")
+                .args([
+                    "--error-exitcode=1",
+                    "--leak-check=full",
+                    "--errors-for-leak-kinds=definite",
+                    "-q",
+                ])
+                .arg(b.plain.join("minimal"))
+                .arg(&b.scan)
+                .arg(out.path())
+                .arg(mode),
+            &format!("minimal {mode} under valgrind"),
+        );
+        same_layers(out.path(), expected);
+    }
 }
 
 #[test]

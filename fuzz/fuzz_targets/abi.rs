@@ -172,13 +172,16 @@ fuzz_target!(|c: Case| {
     assert_eq!(v == gridcore_status::Ok, c.layer < GRIDCORE_LAYERS);
     if s == gridcore_status::Ok && v == gridcore_status::Ok {
         assert_eq!(view_len, GRIDCORE_CELLS);
-        // SAFETY: the view holds view_len floats until the next compute on m.
-        let view = unsafe { std::slice::from_raw_parts(view, view_len) };
-        let same = view
-            .iter()
-            .zip(&f.out)
-            .all(|(a, b)| a.to_bits() == b.to_bits());
-        assert!(same, "layer view differs from the layer copy");
+        // Compared as bytes (one memcmp, not 500 k traced comparisons): bit-equal, NaN too.
+        // SAFETY: the view holds view_len floats until the next compute on m, and out at
+        // least as many; any f32 is 4 plain bytes.
+        let (view, copy) = unsafe {
+            (
+                std::slice::from_raw_parts(view.cast::<u8>(), 4 * view_len),
+                std::slice::from_raw_parts(f.out.as_ptr().cast::<u8>(), 4 * view_len),
+            )
+        };
+        assert!(view == copy, "layer view differs from the layer copy");
     }
     // SAFETY: out holds at least len floats.
     let s = unsafe { gridcore_mapper_layers(m, f.out.as_mut_ptr(), len, &mut n) };
