@@ -1,5 +1,8 @@
 //! End-to-end tests of the `semgrid` command line.
 
+#[path = "common/labels.rs"]
+mod labels;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -728,26 +731,6 @@ fn a_killed_dataset_run_leaves_no_temp_files_after_resume_but_a_live_shards_stay
     eprintln!("the kills left {left_by_kills} temporary file(s) in all");
 }
 
-/// The 12-class id of a SemanticKITTI raw label, from the label table of the README (not
-/// gridcore's map): 255 for unlabeled and unknown labels.
-fn class_of_raw(raw: u32) -> u8 {
-    match raw & 0xFFFF {
-        10 | 13 | 16 | 18 | 20 | 252 | 256..=259 => 0,
-        30 | 254 => 1,
-        11 | 15 => 2,
-        31 | 32 | 253 | 255 => 3,
-        40 | 60 => 4,
-        48 => 5,
-        44 | 49 => 6,
-        50 => 7,
-        51 | 80 | 81 => 8,
-        70 => 9,
-        71 => 10,
-        72 => 11,
-        _ => 255,
-    }
-}
-
 /// A scan's sparse ground truth counted here from its files: each labelled point's cell by the
 /// README's formula (f64 division), per cell the class maximising weight x count (weight 5 for
 /// classes 0-3, else 1; ties to the lower id), 255 where no labelled point falls.
@@ -755,10 +738,10 @@ fn encode_reference(scan: &Path, labels: &Path) -> Vec<u8> {
     let pts = std::fs::read(scan).unwrap();
     let labs = std::fs::read(labels).unwrap();
     let f = |b: &[u8], i: usize| f32::from_le_bytes(b[i..i + 4].try_into().unwrap());
-    let mut counts: std::collections::HashMap<usize, [u64; 12]> = Default::default();
+    let mut counts: std::collections::HashMap<usize, [u32; 12]> = Default::default();
     for (p, l) in pts.chunks_exact(16).zip(labs.chunks_exact(4)) {
         let (x, y) = (f64::from(f(p, 0)), f64::from(f(p, 4)));
-        let class = class_of_raw(u32::from_le_bytes(l.try_into().unwrap()));
+        let class = labels::class_of_raw(u32::from_le_bytes(l.try_into().unwrap()));
         let (col, row) = (((x + 50.05) / 0.1).floor(), ((25.05 - y) / 0.1).floor());
         if class == 255 || !(0.0..1001.0).contains(&col) || !(0.0..501.0).contains(&row) {
             continue;
@@ -769,14 +752,7 @@ fn encode_reference(scan: &Path, labels: &Path) -> Vec<u8> {
     }
     let mut grid = vec![255u8; 501 * 1001];
     for (cell, n) in counts {
-        let weighted = |k: usize| n[k] * if k < 4 { 5 } else { 1 };
-        grid[cell] = (0..12).fold(0, |best, k| {
-            if weighted(k) > weighted(best) {
-                k
-            } else {
-                best
-            }
-        }) as u8;
+        grid[cell] = labels::argmax(&n);
     }
     grid
 }

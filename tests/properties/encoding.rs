@@ -4,37 +4,14 @@
 //! unlabeled and unknown labels, points with a NaN intensity), streamed rotations, reflections
 //! and translations, and whole grids compared for exact equality.
 
+use super::labels::{argmax, class_of_raw, is_moving, CLASSES, UNLABELED};
 use super::reference;
 use super::strategies::kitti_bytes;
 use gridcore::nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use gridcore::{encode_cell, ClassCounts, LabelMap, Select, StridedPoints, CELLS};
 use proptest::prelude::*;
 
-const CLASSES: usize = 12;
-const UNLABELED: u8 = 255;
 const COLS: usize = 1001;
-
-/// The README's class of a raw SemanticKITTI label (lower 16 bits of the word).
-fn class_of_raw(word: u32) -> u8 {
-    match word & 0xFFFF {
-        10 | 13 | 16 | 18 | 20 | 252 | 256..=259 => 0,
-        30 | 254 => 1,
-        11 | 15 => 2,
-        31 | 32 | 253 | 255 => 3,
-        40 | 60 => 4,
-        48 => 5,
-        44 | 49 => 6,
-        50 => 7,
-        51 | 80 | 81 => 8,
-        70 => 9,
-        71 => 10,
-        72 => 11,
-        _ => UNLABELED,
-    }
-}
-
-/// The README's weights: 5 for vehicle, person, two-wheel and rider, 1 for the others.
-const WEIGHT: [u32; CLASSES] = [5, 5, 5, 5, 1, 1, 1, 1, 1, 1, 1, 1];
 
 /// Raw labels to draw from: every SemanticKITTI class, moving ones, unlabeled ones, unknown ones.
 const RAW: [u16; 40] = [
@@ -43,26 +20,12 @@ const RAW: [u16; 40] = [
 ];
 
 fn selected(word: u32, select: Select) -> bool {
-    let moving = (252..=259).contains(&(word & 0xFFFF));
+    let moving = is_moving(word);
     match select {
         Select::All => true,
         Select::Static => !moving,
         Select::Moving => moving,
     }
-}
-
-/// The reference argmax of one cell's counts: the class with the largest weight x count, ties
-/// to the lower id, 255 when nothing is counted.
-fn argmax(n: &[u32; CLASSES]) -> u8 {
-    let mut best = UNLABELED;
-    let mut score = 0;
-    for k in 0..CLASSES {
-        if n[k] * WEIGHT[k] > score {
-            score = n[k] * WEIGHT[k];
-            best = k as u8;
-        }
-    }
-    best
 }
 
 /// A rigid motion of the plane as the reference applies it, in f64: rotate by `angle` about z
@@ -281,7 +244,13 @@ fn a_quarter_turn_and_a_mirror_move_a_cell_where_the_hand_says() {
     ] {
         let mut counts = ClassCounts::new(vec![0u16; CELLS * CLASSES]).unwrap();
         counts
-            .add_points(&sp, &[40], &LabelMap::default(), Some(&m.isometry()), Select::All)
+            .add_points(
+                &sp,
+                &[40],
+                &LabelMap::default(),
+                Some(&m.isometry()),
+                Select::All,
+            )
             .unwrap();
         let out = encode(&counts);
         assert_eq!(out[row * COLS + col], 4, "{m:?}");

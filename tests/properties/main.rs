@@ -10,6 +10,8 @@
 //!   reference minimum, over the same strict / loose ray sets.
 
 mod encoding;
+#[path = "../common/labels.rs"]
+mod labels;
 mod no_panic;
 mod realistic;
 mod reference;
