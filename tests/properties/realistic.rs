@@ -1,6 +1,7 @@
 //! Polar against exact on realistic scans: synthetic HDL-64E scans (always) and the real KITTI
-//! scans in `../shared/data` (skipped with a notice where that folder is absent, a failure
-//! under `CI=true`). The tolerances are the ones the README states.
+//! and RELLIS-3D scans in `../shared/data` (skipped with a notice where that folder is absent, a
+//! failure under `CI=true`). The tolerances are the ones the README states, and the README's
+//! accuracy table is checked against the figures computed here.
 
 use gridcore::{Mode, StridedPoints};
 use semgrid::accuracy::{polar_error, PolarError};
@@ -46,16 +47,110 @@ fn compare(bytes: &[u8]) -> PolarError {
     polar_error(&exact.layers(), &polar.layers())
 }
 
-#[test]
-fn polar_is_close_to_exact_on_synthetic_scans() {
+fn synthetic_errors() -> Vec<PolarError> {
     let cfg = semgrid::simulate::SimConfig {
         scans: 20,
         seed: 7,
         ..Default::default()
     };
-    for k in [0, 10, 19] {
-        let (bin, _) = semgrid::simulate::generate_scan(&cfg, k);
-        check(&format!("synthetic seed 7 scan {k}"), &compare(&bin));
+    [0, 10, 19]
+        .iter()
+        .map(|&k| compare(&semgrid::simulate::generate_scan(&cfg, k).0))
+        .collect()
+}
+
+#[test]
+fn polar_is_close_to_exact_on_synthetic_scans() {
+    for (k, e) in [0, 10, 19].iter().zip(synthetic_errors()) {
+        check(&format!("synthetic seed 7 scan {k}"), &e);
+    }
+}
+
+/// `lo-hi` of `values` printed with `decimals`, or one value when both print alike.
+fn range(values: &[f64], scale: f64, decimals: usize) -> String {
+    let lo = values.iter().copied().fold(f64::INFINITY, f64::min) * scale;
+    let hi = values.iter().copied().fold(f64::NEG_INFINITY, f64::max) * scale;
+    let (a, b) = (format!("{lo:.decimals$}"), format!("{hi:.decimals$}"));
+    if a == b {
+        a
+    } else {
+        format!("{a}-{b}")
+    }
+}
+
+/// The README's accuracy table row for these errors: L1 and mask agreement in % with 2
+/// decimals, p50 in mm with 1, p99 in m with 2, within 2 cm in % with 1.
+fn readme_row(name: &str, errors: &[PolarError]) -> String {
+    let pick = |f: fn(&PolarError) -> f64| errors.iter().map(f).collect::<Vec<f64>>();
+    format!(
+        "| {name} | {} % | {} % | {} mm / {} m | {} % |",
+        range(&pick(|e| e.observability_l1), 100.0, 2),
+        range(&pick(|e| e.mask_agreement), 100.0, 2),
+        range(&pick(|e| e.min_height_p50), 1000.0, 1),
+        range(&pick(|e| e.min_height_p99), 1.0, 2),
+        range(&pick(|e| e.min_height_within_2cm), 100.0, 1),
+    )
+}
+
+fn readme() -> String {
+    std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/README.md")).unwrap()
+}
+
+fn shared_missing(what: &str) {
+    // CI always has the shared data: there a missing folder is a failure.
+    assert!(
+        std::env::var("CI").as_deref() != Ok("true"),
+        "../shared/data/{what} not found (CI=true)"
+    );
+    // Straight to stderr: libtest captures only the print macros, and this must be seen.
+    use std::io::Write;
+    let _ = writeln!(
+        std::io::stderr(),
+        "NOTICE: ../shared/data/{what} not found; skipping its polar accuracy checks"
+    );
+}
+
+/// The RELLIS-3D Ouster scan, if this checkout has the shared data beside it.
+fn shared_rellis_scan() -> Option<PathBuf> {
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../shared/data/rellis3d-00000-000104/sequences/00000/velodyne/000104.bin");
+    p.exists().then_some(p)
+}
+
+#[test]
+fn the_readme_accuracy_table_is_what_these_scans_give() {
+    let readme = readme();
+    let mut rows = vec![readme_row(
+        "synthetic HDL-64E (seed 7, scans 0, 10, 19)",
+        &synthetic_errors(),
+    )];
+    match shared_kitti_scans() {
+        Some(scans) => {
+            let errors: Vec<PolarError> = scans
+                .iter()
+                .map(|p| compare(&semgrid::io::read_scan_bytes(p).unwrap()))
+                .collect();
+            rows.push(readme_row(
+                &format!("real KITTI HDL-64E, {} scans", errors.len()),
+                &errors,
+            ));
+        }
+        None => shared_missing("kitti-velodyne-unlabelled-6frames"),
+    }
+    match shared_rellis_scan() {
+        Some(p) => {
+            let e = compare(&semgrid::io::read_scan_bytes(&p).unwrap());
+            // Its 53,364 no-return points at the origin are finite: they count, with no ray.
+            check("RELLIS-3D 000104", &e);
+            rows.push(readme_row("real RELLIS-3D Ouster OS1-64, 1 scan", &[e]));
+        }
+        None => shared_missing("rellis3d-00000-000104"),
+    }
+    for row in rows {
+        assert!(
+            readme.lines().any(|l| l == row),
+            "README.md's accuracy table lacks the row these scans give:\n{row}"
+        );
     }
 }
 
@@ -75,18 +170,7 @@ pub fn shared_kitti_scans() -> Option<Vec<PathBuf>> {
 #[test]
 fn polar_is_close_to_exact_on_real_kitti_scans() {
     let Some(scans) = shared_kitti_scans() else {
-        // CI always has the shared data: there a missing folder is a failure.
-        assert!(
-            std::env::var("CI").as_deref() != Ok("true"),
-            "../shared/data/kitti-velodyne-unlabelled-6frames not found (CI=true)"
-        );
-        // Straight to stderr: libtest captures only the print macros, and this must be seen.
-        use std::io::Write;
-        let _ = writeln!(
-            std::io::stderr(),
-            "NOTICE: ../shared/data not found; skipping the real-KITTI polar tolerance test"
-        );
-        return;
+        return shared_missing("kitti-velodyne-unlabelled-6frames");
     };
     for path in scans {
         let bytes = semgrid::io::read_scan_bytes(&path).unwrap();
