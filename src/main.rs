@@ -278,95 +278,16 @@ fn run(cli: Cli) -> Result<()> {
             scans,
             seed,
             sequence,
-        } => {
-            let s = simulate_with_bar(&out, scans, seed, sequence)?;
-            let mean = s.points.iter().sum::<usize>() / s.points.len().max(1);
-            println!(
-                "wrote {} scans ({} points per scan on average) to {}",
-                scans,
-                mean,
-                s.sequence_dir.display()
-            );
-            Ok(())
-        }
+        } => simulate_cmd(&out, scans, seed, sequence),
         Cmd::Layers {
             scan,
             out,
             png,
             map,
-        } => {
-            let bytes = semgrid::io::read_scan_bytes(&scan)?;
-            let points = kitti_points(&bytes, &scan)?;
-            let mut mapper = Mapper::new(map.mode.into(), map.config()?)?;
-            let stats = mapper.compute(&points)?;
-            write_layers(&out, &mapper)?;
-            println!(
-                "{}: {} points, {} used, {} outside the grid, {} skipped (not finite) -> {}",
-                scan.display(),
-                stats.points,
-                stats.used,
-                stats.outside_grid,
-                stats.skipped_non_finite,
-                out.display()
-            );
-            if let Some(dir) = png {
-                let stem = scan.file_stem().and_then(|s| s.to_str()).unwrap_or("scan");
-                let sub = format!("- {stem} ({})", Mode::from(map.mode).name());
-                let paths = semgrid::render::write_layer_pngs(
-                    &dir,
-                    stem,
-                    &mapper.layers(),
-                    map.height_offset,
-                    &sub,
-                )?;
-                println!(
-                    "PNGs: {}",
-                    paths
-                        .iter()
-                        .map(|p| p.display().to_string())
-                        .collect::<Vec<_>>()
-                        .join(", ")
-                );
-            }
-            Ok(())
-        }
+        } => layers(&scan, &out, png.as_deref(), &map),
         Cmd::Bench {
             what: BenchCmd::Layers { scan, map, reps },
-        } => {
-            let bytes = semgrid::io::read_scan_bytes(&scan)?;
-            let points = kitti_points(&bytes, &scan)?;
-            let mode: Mode = map.mode.into();
-            let mut mapper = Mapper::new(mode, map.config()?)?;
-            mapper.compute(&points)?;
-            let mut ms = Vec::with_capacity(reps.max(1));
-            for _ in 0..reps.max(1) {
-                let t = Instant::now();
-                std::hint::black_box(mapper.compute(&points)?);
-                ms.push(t.elapsed().as_secs_f64() * 1e3);
-            }
-            ms.sort_by(f64::total_cmp);
-            if let Some(lut_entries) = mapper.lut_entries() {
-                println!("polar lookup table: {lut_entries} entries");
-            }
-            let f = mapper.footprint();
-            println!(
-                "mapper storage: {} bytes (layers {}, scratch {}, polar grid {}, lookup table {})",
-                f.total(),
-                f.layers,
-                f.scratch,
-                f.polar_grid,
-                f.lut
-            );
-            println!(
-                "layers mode={} points={} median_ms={:.3} min_ms={:.3} max_ms={:.3}",
-                mode.name(),
-                points.len(),
-                ms[ms.len() / 2],
-                ms[0],
-                ms[ms.len() - 1]
-            );
-            Ok(())
-        }
+        } => bench_layers(&scan, &map, reps),
         Cmd::Bench {
             what: BenchCmd::Accuracy { scans },
         } => bench_accuracy(&scans),
@@ -411,34 +332,7 @@ fn run(cli: Cli) -> Result<()> {
             out,
             label_config,
             png,
-        } => {
-            let map = label_map(&label_config)?;
-            let bytes = semgrid::io::read_scan_bytes(&scan)?;
-            let n = kitti_points(&bytes, &scan)?.len();
-            let scan_l = semgrid::groundtruth::LabelledScan {
-                labels: semgrid::kitti::read_labels(&labels, n)?,
-                bytes,
-            };
-            let mut gt = semgrid::groundtruth::GtBuilder::new(map, 50.0)?;
-            let mut grid = vec![0u8; gridcore::CELLS];
-            let labelled = gt.sparse(&scan_l, &mut grid)?;
-            semgrid::io::write_npy_u8(&out, &[ROWS as u64, COLS as u64], &grid)?;
-            println!(
-                "{}: {labelled} labelled cells -> {}",
-                scan.display(),
-                out.display()
-            );
-            if let Some(p) = png {
-                semgrid::render::write_semantic_png(
-                    &p,
-                    &grid,
-                    None,
-                    &format!("sparse ground truth - {}", scan.display()),
-                )?;
-                println!("PNG: {}", p.display());
-            }
-            Ok(())
-        }
+        } => encode(&scan, &labels, &out, &label_config, png.as_deref()),
         Cmd::Eval {
             pred,
             gt,
@@ -446,40 +340,177 @@ fn run(cli: Cli) -> Result<()> {
             csv,
             json,
             png,
-        } => {
-            let (m, scans) = semgrid::eval::evaluate(&pred, &gt, observed_from.as_deref())?;
-            let kind = if observed_from.is_some() {
-                "Dense"
-            } else {
-                "Sparse"
-            };
-            print!("{}", semgrid::report::iou_table(&m, kind, scans));
-            if let Some(p) = csv {
-                let text = semgrid::report::iou_csv(&m);
-                semgrid::io::write_atomic(&p, |w| {
-                    Ok(std::io::Write::write_all(w, text.as_bytes())?)
-                })?;
-                println!("CSV: {}", p.display());
-            }
-            if let Some(p) = json {
-                let report = semgrid::report::IouReport::new(&m, &kind.to_lowercase(), scans);
-                let text = serde_json::to_string_pretty(&report)?;
-                semgrid::io::write_atomic(&p, |w| {
-                    Ok(std::io::Write::write_all(w, text.as_bytes())?)
-                })?;
-                println!("JSON: {}", p.display());
-            }
-            if let Some(p) = png {
-                semgrid::render::write_confusion_png(
-                    &p,
-                    &m,
-                    &format!("{kind} Eval confusion matrix, {scans} scans"),
-                )?;
-                println!("PNG: {}", p.display());
-            }
-            Ok(())
-        }
+        } => eval(
+            &pred,
+            &gt,
+            observed_from.as_deref(),
+            csv.as_deref(),
+            json.as_deref(),
+            png.as_deref(),
+        ),
     }
+}
+
+/// `semgrid simulate`.
+fn simulate_cmd(out: &Path, scans: usize, seed: u64, sequence: u32) -> Result<()> {
+    let s = simulate_with_bar(out, scans, seed, sequence)?;
+    let mean = s.points.iter().sum::<usize>() / s.points.len().max(1);
+    println!(
+        "wrote {} scans ({} points per scan on average) to {}",
+        scans,
+        mean,
+        s.sequence_dir.display()
+    );
+    Ok(())
+}
+
+/// `semgrid layers`.
+fn layers(scan: &Path, out: &Path, png: Option<&Path>, map: &MapArgs) -> Result<()> {
+    let bytes = semgrid::io::read_scan_bytes(scan)?;
+    let points = kitti_points(&bytes, scan)?;
+    let mut mapper = Mapper::new(map.mode.into(), map.config()?)?;
+    let stats = mapper.compute(&points)?;
+    write_layers(out, &mapper)?;
+    println!(
+        "{}: {} points, {} used, {} outside the grid, {} skipped (not finite) -> {}",
+        scan.display(),
+        stats.points,
+        stats.used,
+        stats.outside_grid,
+        stats.skipped_non_finite,
+        out.display()
+    );
+    if let Some(dir) = png {
+        let stem = scan.file_stem().and_then(|s| s.to_str()).unwrap_or("scan");
+        let sub = format!("- {stem} ({})", Mode::from(map.mode).name());
+        let paths = semgrid::render::write_layer_pngs(
+            dir,
+            stem,
+            &mapper.layers(),
+            map.height_offset,
+            &sub,
+        )?;
+        println!(
+            "PNGs: {}",
+            paths
+                .iter()
+                .map(|p| p.display().to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+    }
+    Ok(())
+}
+
+/// `semgrid bench layers`: the last line is the figure.
+fn bench_layers(scan: &Path, map: &MapArgs, reps: usize) -> Result<()> {
+    let bytes = semgrid::io::read_scan_bytes(scan)?;
+    let points = kitti_points(&bytes, scan)?;
+    let mode: Mode = map.mode.into();
+    let mut mapper = Mapper::new(mode, map.config()?)?;
+    mapper.compute(&points)?;
+    let mut ms = Vec::with_capacity(reps.max(1));
+    for _ in 0..reps.max(1) {
+        let t = Instant::now();
+        std::hint::black_box(mapper.compute(&points)?);
+        ms.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    ms.sort_by(f64::total_cmp);
+    if let Some(lut_entries) = mapper.lut_entries() {
+        println!("polar lookup table: {lut_entries} entries");
+    }
+    let f = mapper.footprint();
+    println!(
+        "mapper storage: {} bytes (layers {}, scratch {}, polar grid {}, lookup table {})",
+        f.total(),
+        f.layers,
+        f.scratch,
+        f.polar_grid,
+        f.lut
+    );
+    println!(
+        "layers mode={} points={} median_ms={:.3} min_ms={:.3} max_ms={:.3}",
+        mode.name(),
+        points.len(),
+        ms[ms.len() / 2],
+        ms[0],
+        ms[ms.len() - 1]
+    );
+    Ok(())
+}
+
+/// `semgrid encode`.
+fn encode(
+    scan: &Path,
+    labels: &Path,
+    out: &Path,
+    label_config: &Option<PathBuf>,
+    png: Option<&Path>,
+) -> Result<()> {
+    let map = label_map(label_config)?;
+    let bytes = semgrid::io::read_scan_bytes(scan)?;
+    let n = kitti_points(&bytes, scan)?.len();
+    let scan_l = semgrid::groundtruth::LabelledScan {
+        labels: semgrid::kitti::read_labels(labels, n)?,
+        bytes,
+    };
+    let mut gt = semgrid::groundtruth::GtBuilder::new(map, 50.0)?;
+    let mut grid = vec![0u8; gridcore::CELLS];
+    let labelled = gt.sparse(&scan_l, &mut grid)?;
+    semgrid::io::write_npy_u8(out, &[ROWS as u64, COLS as u64], &grid)?;
+    println!(
+        "{}: {labelled} labelled cells -> {}",
+        scan.display(),
+        out.display()
+    );
+    if let Some(p) = png {
+        semgrid::render::write_semantic_png(
+            p,
+            &grid,
+            None,
+            &format!("sparse ground truth - {}", scan.display()),
+        )?;
+        println!("PNG: {}", p.display());
+    }
+    Ok(())
+}
+
+/// `semgrid eval`.
+fn eval(
+    pred: &Path,
+    gt: &Path,
+    observed_from: Option<&Path>,
+    csv: Option<&Path>,
+    json: Option<&Path>,
+    png: Option<&Path>,
+) -> Result<()> {
+    let (m, scans) = semgrid::eval::evaluate(pred, gt, observed_from)?;
+    let kind = if observed_from.is_some() {
+        "Dense"
+    } else {
+        "Sparse"
+    };
+    print!("{}", semgrid::report::iou_table(&m, kind, scans));
+    if let Some(p) = csv {
+        let text = semgrid::report::iou_csv(&m);
+        semgrid::io::write_atomic(p, |w| Ok(std::io::Write::write_all(w, text.as_bytes())?))?;
+        println!("CSV: {}", p.display());
+    }
+    if let Some(p) = json {
+        let report = semgrid::report::IouReport::new(&m, &kind.to_lowercase(), scans);
+        let text = serde_json::to_string_pretty(&report)?;
+        semgrid::io::write_atomic(p, |w| Ok(std::io::Write::write_all(w, text.as_bytes())?))?;
+        println!("JSON: {}", p.display());
+    }
+    if let Some(p) = png {
+        semgrid::render::write_confusion_png(
+            p,
+            &m,
+            &format!("{kind} Eval confusion matrix, {scans} scans"),
+        )?;
+        println!("PNG: {}", p.display());
+    }
+    Ok(())
 }
 
 fn bench_dense(scans: usize, reps: usize) -> Result<()> {

@@ -310,8 +310,8 @@ impl CellScratch {
 /// Per-mapper polar accumulation state, in caller-provided `f32` storage of
 /// [`PolarGrid::required_len`] values.
 ///
-/// Layout: one interleaved plane of `(count, slope)` pairs, range-major (`(range_bins + 1)` rows
-/// of `azimuth_bins` pairs; the last row holds rays that end beyond the last range bin), then
+/// Layout: one interleaved plane of two values per polar bin, range-major (`(range_bins + 1)`
+/// rows of `azimuth_bins` bins; the last row holds rays that end beyond the last range bin), then
 /// the per-azimuth accumulators and factor tables. Range-major order lets the per-scan suffix
 /// pass run across all azimuths at once.
 #[derive(Debug)]
@@ -322,15 +322,23 @@ pub struct PolarGrid<B> {
 }
 
 /// Views of a polar grid's storage.
+///
+/// The bin plane holds one of two things, by phase of the scan. While rays are added
+/// ([`PolarGrid::add_ray`]) each bin holds its *ray ends*: `(rays ending here, steepest slope
+/// z / r among them)`. [`PolarGrid::finish`] turns them, in place, into *bin values*: `(weight
+/// factor: passing rays x azimuth factor x range factor, lowest passing height [m])`, which
+/// [`PolarGrid::remap`] reads and [`PolarGrid::clear`] resets to empty ray ends.
 struct Parts<'a> {
-    /// `(count, slope)` pairs, later `(weight factor, height)`.
-    pairs: &'a mut [f32],
+    /// Two values per bin: ray ends before `finish`, bin values after (see above).
+    bins: &'a mut [f32],
     /// Per-azimuth running passing count and steepest slope.
     passing: &'a mut [f32],
     steepest: &'a mut [f32],
     /// Per-azimuth and per-range weight factors.
-    g: &'a mut [f32],
-    h: &'a mut [f32],
+    /// Per azimuth bin: `(|cos| + |sin|) / (c * dtheta)`, over the weights' quantisation scale.
+    azimuth_factor: &'a mut [f32],
+    /// Per range bin: `c^2 / r_bin`.
+    range_factor: &'a mut [f32],
 }
 
 impl<B: AsRef<[f32]> + AsMut<[f32]>> PolarGrid<B> {
@@ -358,14 +366,18 @@ impl<B: AsRef<[f32]> + AsMut<[f32]>> PolarGrid<B> {
         };
         let dtheta = core::f64::consts::TAU / a as f64;
         let dr = f64::from(config.range_bin_m);
-        let Parts { g, h, .. } = grid.parts();
-        for (k, g) in g.iter_mut().enumerate() {
+        let Parts {
+            azimuth_factor,
+            range_factor,
+            ..
+        } = grid.parts();
+        for (k, g) in azimuth_factor.iter_mut().enumerate() {
             // Centre azimuth of bin k (0 at -x, counter-clockwise).
             let theta = (k as f64 + 0.5) * dtheta - core::f64::consts::PI;
             let spread = libm::fabs(libm::cos(theta)) + libm::fabs(libm::sin(theta));
             *g = (spread / (CELL_SIZE_M * dtheta) / WEIGHT_SCALE) as f32;
         }
-        for (j, h) in h.iter_mut().enumerate() {
+        for (j, h) in range_factor.iter_mut().enumerate() {
             // c^2 / r_bin: the table weights carry the integral of r_bin / r over the overlap.
             *h = (CELL_SIZE_M * CELL_SIZE_M / ((j as f64 + 0.5) * dr)) as f32;
         }
@@ -393,21 +405,22 @@ impl<B: AsRef<[f32]> + AsMut<[f32]>> PolarGrid<B> {
         let a = self.config.azimuth_bins as usize;
         let n = 2 * a * (self.range_bins + 1);
         let b = self.buf.as_mut();
-        let (pairs, rest) = b.split_at_mut(n.min(b.len()));
+        let (bins, rest) = b.split_at_mut(n.min(b.len()));
         let (passing, rest) = rest.split_at_mut(a.min(rest.len()));
         let (steepest, rest) = rest.split_at_mut(a.min(rest.len()));
-        let (g, h) = rest.split_at_mut(a.min(rest.len()));
+        let (azimuth_factor, range_factor) = rest.split_at_mut(a.min(rest.len()));
         Parts {
-            pairs,
+            bins,
             passing,
             steepest,
-            g,
-            h,
+            azimuth_factor,
+            range_factor,
         }
     }
 
     fn clear(&mut self) {
-        for p in self.parts().pairs.chunks_exact_mut(2) {
+        // Empty ray ends: no ray, no slope.
+        for p in self.parts().bins.chunks_exact_mut(2) {
             p[0] = 0.0;
             p[1] = f32::NAN;
         }
@@ -425,7 +438,7 @@ impl<B: AsRef<[f32]> + AsMut<[f32]>> PolarGrid<B> {
         let (a, j) = polar_bin(&cfg, self.range_bins, x, y, r);
         let i = 2 * (j * cfg.azimuth_bins as usize + a);
         let slope = z / r;
-        if let Some([count, steepest]) = self.parts().pairs.get_mut(i..i + 2) {
+        if let Some([count, steepest]) = self.parts().bins.get_mut(i..i + 2) {
             *count += 1.0;
             *steepest = steepest.min(slope);
         }
@@ -439,7 +452,7 @@ impl<B: AsRef<[f32]> + AsMut<[f32]>> PolarGrid<B> {
         let rb = self.range_bins;
         let dr = self.config.range_bin_m;
         let parts = self.parts();
-        let mut rows = parts.pairs.chunks_exact_mut(2 * a).rev();
+        let mut rows = parts.bins.chunks_exact_mut(2 * a).rev();
         // The overflow row seeds the accumulators: rays that pass every range bin.
         if let Some(over) = rows.next() {
             for ((p, s), o) in parts
@@ -453,22 +466,24 @@ impl<B: AsRef<[f32]> + AsMut<[f32]>> PolarGrid<B> {
             }
         }
         for (row, j) in rows.zip((0..rb).rev()) {
-            let h = parts.h.get(j).copied().unwrap_or(0.0);
+            let range_factor = parts.range_factor.get(j).copied().unwrap_or(0.0);
             let r_in = j as f32 * dr;
             let r_out = r_in + dr;
             let acc = parts
                 .passing
                 .iter_mut()
                 .zip(parts.steepest.iter_mut())
-                .zip(parts.g.iter());
-            for (pair, ((passing, steepest), &g)) in row.chunks_exact_mut(2).zip(acc) {
-                let here_count = pair[0];
-                let here_slope = pair[1];
+                .zip(parts.azimuth_factor.iter());
+            for (bin, ((passing, steepest), &azimuth_factor)) in row.chunks_exact_mut(2).zip(acc) {
+                // Ray ends in, bin values out (the same two slots).
+                let (ending, ending_slope) = (bin[0], bin[1]);
                 let r = if *steepest < 0.0 { r_out } else { r_in };
-                pair[0] = *passing * g * h;
-                pair[1] = height_offset + *steepest * r;
-                *passing += here_count;
-                *steepest = steepest.min(here_slope);
+                let weight = *passing * azimuth_factor * range_factor;
+                let lowest_height = height_offset + *steepest * r;
+                bin[0] = weight;
+                bin[1] = lowest_height;
+                *passing += ending;
+                *steepest = steepest.min(ending_slope);
             }
         }
     }
@@ -482,7 +497,7 @@ impl<B: AsRef<[f32]> + AsMut<[f32]>> PolarGrid<B> {
         min_observed: &mut [f32],
     ) {
         let (offsets, entries) = lut.offsets_and_entries();
-        let pairs = self.parts().pairs;
+        let values = self.parts().bins;
         let cells = observability.iter_mut().zip(min_observed.iter_mut());
         let mut start = 0usize;
         for ((obs, minh), end) in cells.zip(offsets.iter().skip(1)) {
@@ -492,9 +507,9 @@ impl<B: AsRef<[f32]> + AsMut<[f32]>> PolarGrid<B> {
             for &p in entries.get(start..end).unwrap_or(&[]) {
                 let i = 2 * (p & ((1 << BIN_BITS) - 1)) as usize;
                 let w = (p >> BIN_BITS) as f32;
-                if let Some(&[d, hgt]) = pairs.get(i..i + 2) {
-                    acc += w * d;
-                    low = low.min(hgt);
+                if let Some(&[weight, lowest_height]) = values.get(i..i + 2) {
+                    acc += w * weight;
+                    low = low.min(lowest_height);
                 }
             }
             // The exact layer counts whole rays: round the estimate to one. A cell estimated at
