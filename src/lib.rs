@@ -9,6 +9,8 @@ pub mod io;
 pub mod kitti;
 pub mod labelconfig;
 pub mod mapper;
+#[cfg(feature = "infer")]
+pub mod predict;
 pub mod render;
 pub mod report;
 pub mod simulate;

@@ -158,6 +158,29 @@ enum Cmd {
         #[arg(long)]
         png: Option<PathBuf>,
     },
+    /// Predict semantic grids with a contract-v1 model (ONNX): one uint8 (501, 1001) .npy of
+    /// class ids per layers file, under the same relative name in -o (what `semgrid eval
+    /// --pred` reads). Files already predicted are skipped, so a rerun resumes.
+    ///
+    /// ONNX Runtime 1.31 is loaded from ORT_DYLIB_PATH, else from target/onnxruntime/1.31.1,
+    /// where the first run fetches the onnxruntime wheel from PyPI with pip (said on screen).
+    #[cfg(feature = "infer")]
+    Predict {
+        /// The model (e.g. models/demo-m3l-ido.onnx).
+        model: PathBuf,
+        /// Folder of layers files, (5, 501, 1001) float32 .npy or .npz, searched recursively
+        /// (e.g. a dataset's sequences/08/layers).
+        layers: PathBuf,
+        /// Output folder.
+        #[arg(short, long)]
+        out: PathBuf,
+        /// Execution provider: cpu, or auto (the best this build has: the CPU).
+        #[arg(long, default_value = "auto")]
+        provider: String,
+        /// ONNX Runtime intra-op threads (0: all cores).
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+    },
     /// Benchmarks that print measured figures.
     Bench {
         #[command(subcommand)]
@@ -285,6 +308,14 @@ fn run(cli: Cli) -> Result<()> {
             png,
             map,
         } => layers(&scan, &out, png.as_deref(), &map),
+        #[cfg(feature = "infer")]
+        Cmd::Predict {
+            model,
+            layers,
+            out,
+            provider,
+            threads,
+        } => predict(&model, &layers, &out, &provider, threads),
         Cmd::Bench {
             what: BenchCmd::Layers { scan, map, reps },
         } => bench_layers(&scan, &map, reps),
@@ -349,6 +380,24 @@ fn run(cli: Cli) -> Result<()> {
             png.as_deref(),
         ),
     }
+}
+
+/// `semgrid predict`.
+#[cfg(feature = "infer")]
+fn predict(model: &Path, layers: &Path, out: &Path, provider: &str, threads: usize) -> Result<()> {
+    let provider: gridinfer::Provider = provider.parse().map_err(|e| anyhow::anyhow!("{e}"))?;
+    let options = gridinfer::SegmenterOptions::default()
+        .with_provider(provider)
+        .with_intra_threads(threads);
+    let s = semgrid::predict::predict_dir(model, layers, out, options, &|n| bar(n, "grids"))?;
+    println!(
+        "predicted {} grids in {:.1} s, {} already done; output in {}",
+        s.predicted,
+        s.seconds,
+        s.skipped,
+        out.display()
+    );
+    Ok(())
 }
 
 /// `semgrid simulate`.

@@ -1,0 +1,50 @@
+//! gridinfer: semantic grids from gridcore's layers with a contract-v1 model (an ONNX file,
+//! DeepLabV3 as the training package exports it) in ONNX Runtime.
+//!
+//! ```no_run
+//! use gridinfer::{Segmenter, SegmenterOptions};
+//! # fn main() -> Result<(), Box<dyn std::error::Error>> {
+//! let mut seg = Segmenter::try_new("models/demo-m3l-ido.onnx".as_ref(), SegmenterOptions::default())?;
+//! # let layers_buf = vec![0.0f32; gridcore::LAYERS_LEN];
+//! # let layers = gridcore::GridLayers::new(&layers_buf)?;
+//! let mut classes = vec![0u8; gridcore::CELLS];
+//! seg.segment(&layers, &mut classes)?; // one class id per cell, row-major 501 x 1001
+//! # Ok(())
+//! # }
+//! ```
+//!
+//! ONNX Runtime is loaded at run time from `ORT_DYLIB_PATH` or from the onnxruntime wheel on
+//! PyPI, fetched once into a project-local cache ([`runtime`]).
+//!
+//! Minimum supported Rust version: 1.88.
+
+pub mod contract;
+pub mod runtime;
+mod segmenter;
+
+pub use contract::{Contract, Normalisation};
+pub use segmenter::{argmax, Provider, Segmenter, SegmenterOptions};
+
+/// What went wrong.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum Error {
+    /// ONNX Runtime could not be found, fetched or loaded, or is too old.
+    #[error("ONNX Runtime: {0}")]
+    Runtime(String),
+    /// The model file cannot be read as an ONNX model.
+    #[error("model: {0}")]
+    Model(String),
+    /// The model breaks the model contract.
+    #[error("model contract: {0}")]
+    Contract(String),
+    /// An execution provider was asked for that this build or machine does not have.
+    #[error("execution provider {0}")]
+    Provider(String),
+    /// A caller's buffer is too short.
+    #[error("{0}")]
+    Buffer(String),
+    /// An error from ONNX Runtime.
+    #[error(transparent)]
+    Ort(#[from] ort::Error),
+}

@@ -1,0 +1,255 @@
+//! The segmenter: a contract-v1 model in an ONNX Runtime session, fed gridcore's layers.
+
+use crate::contract::{self, Contract, Port};
+use crate::runtime::runtime;
+use crate::Error;
+use gridcore::{GridLayers, CELLS, CLASSES};
+use ort::session::{RunOptions, Session};
+use ort::value::{Tensor, TensorRef, ValueType};
+use std::path::Path;
+
+/// Where the model runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum Provider {
+    /// ONNX Runtime's CPU execution provider.
+    Cpu,
+    /// The best one this build and machine offer; this build offers the CPU.
+    Auto,
+}
+
+impl std::str::FromStr for Provider {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self, Error> {
+        match s {
+            "cpu" => Ok(Provider::Cpu),
+            "auto" => Ok(Provider::Auto),
+            "cuda" | "tensorrt" => Err(Error::Provider(format!(
+                "{s}: this build has no GPU execution providers (ort's cuda / tensorrt features are not compiled in); use cpu or auto"
+            ))),
+            _ => Err(Error::Provider(format!(
+                "{s}: unknown execution provider (cpu, auto)"
+            ))),
+        }
+    }
+}
+
+/// Settings of a [`Segmenter`].
+#[derive(Clone, Debug)]
+#[non_exhaustive]
+pub struct SegmenterOptions {
+    /// Where to run (default: auto).
+    pub provider: Provider,
+    /// ONNX Runtime's intra-op threads (default: 0, ONNX Runtime's choice: all cores).
+    pub intra_threads: usize,
+}
+
+impl Default for SegmenterOptions {
+    fn default() -> Self {
+        Self {
+            provider: Provider::Auto,
+            intra_threads: 0,
+        }
+    }
+}
+
+impl SegmenterOptions {
+    /// Sets the execution provider.
+    pub fn with_provider(mut self, provider: Provider) -> Self {
+        self.provider = provider;
+        self
+    }
+
+    /// Sets ONNX Runtime's intra-op thread count (0: its default).
+    pub fn with_intra_threads(mut self, threads: usize) -> Self {
+        self.intra_threads = threads;
+        self
+    }
+}
+
+/// Runs a contract-v1 model on one scan's layers at a time. The input and output tensors are
+/// made once and reused, so a scan allocates no buffer of grid size.
+pub struct Segmenter {
+    session: Session,
+    contract: Contract,
+    /// The normalised input, `[1, C, 501, 1001]`, rewritten per scan.
+    input: Vec<f32>,
+    /// Run options holding the preallocated `logits` output, `[1, 12, 501, 1001]`.
+    options: RunOptions<ort::session::HasSelectedOutputs>,
+    provider: Provider,
+}
+
+fn port(name: &str, ty: &ValueType) -> Port {
+    Port {
+        name: name.to_string(),
+        f32: ty.tensor_type() == Some(ort::value::TensorElementType::Float32),
+        shape: ty.tensor_shape().map(|s| s.to_vec()).unwrap_or_default(),
+    }
+}
+
+impl Segmenter {
+    /// Loads the model at `path` and checks it against the contract (see [`contract`]); a file
+    /// that breaks it is refused with an error naming what is wrong.
+    pub fn try_new(path: &Path, options: SegmenterOptions) -> Result<Self, Error> {
+        if !path.is_file() {
+            return Err(Error::Model(format!("{}: no such file", path.display())));
+        }
+        let rt = runtime()?;
+        let mut builder = Session::builder(&rt.env)?;
+        if options.intra_threads > 0 {
+            builder = builder
+                .with_intra_threads(options.intra_threads)
+                .map_err(ort::Error::from)?;
+        }
+        let session = builder
+            .commit_from_file(path)
+            .map_err(|e| Error::Model(format!("{}: {e}", path.display())))?;
+        let inputs: Vec<Port> = session
+            .inputs()
+            .iter()
+            .map(|o| port(o.name(), o.dtype()))
+            .collect();
+        let outputs: Vec<Port> = session
+            .outputs()
+            .iter()
+            .map(|o| port(o.name(), o.dtype()))
+            .collect();
+        let contract = {
+            let meta = session.metadata()?;
+            contract::check(&inputs, &outputs, |k| meta.custom(k))
+                .map_err(|why| Error::Contract(format!("{}: {why}", path.display())))?
+        };
+        let c = contract.inputs.len();
+        let logits = Tensor::<f32>::new(
+            &ort::memory::Allocator::default(),
+            [1usize, CLASSES, gridcore::ROWS, gridcore::COLS],
+        )?;
+        let options_run = RunOptions::new()?
+            .with_outputs(ort::session::OutputSelector::default().preallocate("logits", logits));
+        Ok(Self {
+            session,
+            contract,
+            input: vec![0.0; c * CELLS],
+            options: options_run,
+            provider: match options.provider {
+                Provider::Auto | Provider::Cpu => Provider::Cpu,
+            },
+        })
+    }
+
+    /// The model's contract.
+    pub fn contract(&self) -> &Contract {
+        &self.contract
+    }
+
+    /// The execution provider in use.
+    pub fn provider(&self) -> Provider {
+        self.provider
+    }
+
+    /// Normalises the contract's channels of `layers` into the reused input buffer.
+    pub fn prepare(&mut self, layers: &GridLayers<'_>) {
+        for ((&layer, norm), dst) in self
+            .contract
+            .inputs
+            .iter()
+            .zip(&self.contract.normalisation)
+            .zip(self.input.chunks_exact_mut(CELLS))
+        {
+            for (d, &v) in dst.iter_mut().zip(layers.layer(layer)) {
+                *d = norm.apply(v);
+            }
+        }
+    }
+
+    /// Runs the model on the prepared input; `f` gets the logits, `[12, 501, 1001]`.
+    pub fn run_prepared<R>(&mut self, f: impl FnOnce(&[f32]) -> R) -> Result<R, Error> {
+        let c = self.contract.inputs.len();
+        let input = TensorRef::from_array_view((
+            [1usize, c, gridcore::ROWS, gridcore::COLS],
+            &self.input[..],
+        ))?;
+        let outputs = self
+            .session
+            .run_with_options(ort::inputs!["grid" => input], &self.options)?;
+        let (_, logits) = outputs["logits"].try_extract_tensor::<f32>()?;
+        if logits.len() != CLASSES * CELLS {
+            return Err(Error::Model(format!(
+                "the model returned {} logits, not 12 x 501 x 1001",
+                logits.len()
+            )));
+        }
+        Ok(f(logits))
+    }
+
+    /// The logits of one scan, `[12, 501, 1001]` row-major, into `out` (`12 * CELLS` values).
+    pub fn logits(&mut self, layers: &GridLayers<'_>, out: &mut [f32]) -> Result<(), Error> {
+        if out.len() < CLASSES * CELLS {
+            return Err(Error::Buffer(format!(
+                "logits buffer of {} values; 12 x 501 x 1001 are needed",
+                out.len()
+            )));
+        }
+        self.prepare(layers);
+        self.run_prepared(|l| out[..l.len()].copy_from_slice(l))
+    }
+
+    /// The predicted class of every cell of one scan into `out` (`CELLS` values): the argmax of
+    /// the 12 logits, ties to the lower class id.
+    pub fn segment(&mut self, layers: &GridLayers<'_>, out: &mut [u8]) -> Result<(), Error> {
+        let Some(out) = out.get_mut(..CELLS) else {
+            return Err(Error::Buffer(format!(
+                "class grid of {} cells; 501 x 1001 are needed",
+                out.len()
+            )));
+        };
+        self.prepare(layers);
+        self.run_prepared(|logits| argmax(logits, out))
+    }
+}
+
+/// Per cell, the class with the largest of its 12 logits (`logits` is `[12, 501, 1001]`), ties
+/// to the lower class id; a NaN logit wins over numbers, the first NaN over later ones (as
+/// NumPy's `argmax`, which the training package uses). Writes `CELLS` values.
+pub fn argmax(logits: &[f32], out: &mut [u8]) {
+    if logits.len() < CLASSES * CELLS {
+        return;
+    }
+    for (i, o) in out.iter_mut().enumerate().take(CELLS) {
+        let mut best = 0u8;
+        let mut top = logits[i];
+        for k in 1..CLASSES {
+            if top.is_nan() {
+                break;
+            }
+            let v = logits[k * CELLS + i];
+            if v > top || v.is_nan() {
+                top = v;
+                best = k as u8;
+            }
+        }
+        *o = best;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn argmax_takes_the_largest_logit_ties_to_the_lower_id_and_numpys_nan_rule() {
+        let mut logits = vec![0f32; CLASSES * CELLS];
+        let mut set = |cell: usize, class: usize, v: f32| logits[class * CELLS + cell] = v;
+        set(1, 7, 2.0); // cell 1: class 7 is largest
+        set(2, 3, 1.0); // cell 2: a tie between 3 and 9 goes to 3
+        set(2, 9, 1.0);
+        set(3, 5, f32::NAN); // cell 3: the first NaN wins (NumPy's argmax)
+        set(3, 8, f32::NAN);
+        set(3, 2, 5.0);
+        set(4, 11, -1.0); // cell 4: all 0 but class 11: class 0
+        let mut out = vec![99u8; CELLS];
+        argmax(&logits, &mut out);
+        assert_eq!(&out[..5], &[0, 7, 3, 5, 0]);
+        assert!(out[5..].iter().all(|&c| c == 0));
+    }
+}

@@ -1,0 +1,285 @@
+//! Inference in Rust (gridinfer, `semgrid predict`) against the training package's `predict`
+//! (onnxruntime in Python) on the same layers and model, and the contract's refusals.
+//!
+//! Needs ONNX Runtime (fetched from PyPI into `target/onnxruntime` on first use) and, for the
+//! parity test, the training environment (`bash train/setup.sh`): where that is missing the
+//! test prints a notice naming the setup command, and under `CI=true` it fails instead.
+#![cfg(feature = "infer")]
+
+use gridcore::{GridLayers, CELLS, CLASSES};
+use gridinfer::{Error, Segmenter, SegmenterOptions};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn fixture_model() -> PathBuf {
+    root().join("models/fixture-m3l-ido.onnx")
+}
+
+fn run(cmd: &mut Command, what: &str) -> String {
+    let out = cmd
+        .output()
+        .unwrap_or_else(|e| panic!("{what}: cannot start: {e}"));
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(out.status.success(), "{what} failed:\n{text}");
+    text
+}
+
+fn training_env() -> bool {
+    let ok = Command::new("bash")
+        .arg(root().join("train/setup.sh"))
+        .arg("--check")
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !ok {
+        let msg = "the training environment does not exist: run `bash train/setup.sh` to compare \
+                   gridinfer with the training package's predict";
+        assert!(std::env::var("CI").as_deref() != Ok("true"), "{msg}");
+        let _ = writeln!(std::io::stderr(), "NOTICE: {msg}");
+    }
+    ok
+}
+
+/// The layers of two simulated scans, written by `semgrid dataset`.
+fn layers_dir(t: &Path) -> PathBuf {
+    let semgrid = env!("CARGO_BIN_EXE_semgrid");
+    let sim = t.join("sim");
+    run(
+        Command::new(semgrid)
+            .args(["simulate", "--scans", "2", "--seed", "41", "--out"])
+            .arg(&sim),
+        "simulate",
+    );
+    let ds = t.join("ds");
+    run(
+        Command::new(semgrid)
+            .arg("dataset")
+            .arg(&sim)
+            .arg("-o")
+            .arg(&ds),
+        "dataset",
+    );
+    ds.join("sequences/00/layers")
+}
+
+fn read_npy<T: npyz::Deserialize>(path: &Path) -> (Vec<u64>, Vec<T>) {
+    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let npy = npyz::NpyFile::new(&bytes[..]).unwrap();
+    let shape = npy.shape().to_vec();
+    (shape, npy.into_vec::<T>().unwrap())
+}
+
+#[test]
+fn predictions_and_logits_equal_the_training_packages() {
+    if !training_env() {
+        return;
+    }
+    let t = tempfile::tempdir().unwrap();
+    let layers = layers_dir(t.path());
+    let (rust, py) = (t.path().join("pred-rust"), t.path().join("pred-py"));
+    let model = fixture_model();
+    run(
+        Command::new(env!("CARGO_BIN_EXE_semgrid"))
+            .arg("predict")
+            .arg(&model)
+            .arg(&layers)
+            .arg("-o")
+            .arg(&rust)
+            .args(["--threads", "2"]),
+        "semgrid predict",
+    );
+    run(
+        Command::new(root().join("train/python"))
+            .args(["-m", "semgrid_train", "predict"])
+            .arg(&model)
+            .arg(&layers)
+            .arg("-o")
+            .arg(&py),
+        "python -m semgrid_train predict",
+    );
+    // The Python side's logits of the first scan, for the 1e-4 comparison.
+    let first = layers.join("000000.npy");
+    let py_logits = t.path().join("logits.npy");
+    run(
+        Command::new(root().join("train/python"))
+            .arg("-c")
+            .arg(
+                "import sys, numpy as np\n\
+                 from semgrid_train.predict import open_model, logits\n\
+                 s, c = open_model(sys.argv[1])\n\
+                 x = np.load(sys.argv[2])[None]\n\
+                 np.save(sys.argv[3], logits(s, c, x)[0].astype(np.float32))\n",
+            )
+            .arg(&model)
+            .arg(&first)
+            .arg(&py_logits),
+        "python logits",
+    );
+    for k in 0..2 {
+        let name = format!("{k:06}.npy");
+        let (shape, a) = read_npy::<u8>(&rust.join(&name));
+        let (_, b) = read_npy::<u8>(&py.join(&name));
+        assert_eq!(shape, [501, 1001]);
+        let same = a.iter().zip(&b).filter(|(x, y)| x == y).count();
+        assert!(
+            same as f64 >= 0.999 * CELLS as f64,
+            "scan {k}: only {same} of {CELLS} cells agree with the training package's predict"
+        );
+        eprintln!("scan {k}: {same} of {CELLS} cells agree");
+    }
+    let (shape, want) = read_npy::<f32>(&py_logits);
+    assert_eq!(shape, [12, 501, 1001]);
+    let (_, values) = read_npy::<f32>(&first);
+    let view = GridLayers::new(&values).unwrap();
+    let mut seg = Segmenter::try_new(&model, SegmenterOptions::default()).unwrap();
+    let mut got = vec![0f32; CLASSES * CELLS];
+    seg.logits(&view, &mut got).unwrap();
+    let worst = got
+        .iter()
+        .zip(&want)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0f32, f32::max);
+    eprintln!("largest logit difference: {worst:e}");
+    assert!(worst <= 1e-4, "logits differ by up to {worst}");
+}
+
+#[test]
+fn predict_resumes_and_names_outputs_like_its_inputs() {
+    let t = tempfile::tempdir().unwrap();
+    let layers = layers_dir(t.path());
+    let out = t.path().join("pred");
+    let semgrid = env!("CARGO_BIN_EXE_semgrid");
+    let args = |c: &mut Command| {
+        c.arg("predict")
+            .arg(fixture_model())
+            .arg(&layers)
+            .arg("-o")
+            .arg(&out)
+            .args(["--provider", "cpu"]);
+    };
+    let mut c = Command::new(semgrid);
+    args(&mut c);
+    let first = run(&mut c, "predict");
+    assert!(first.contains("predicted 2 grids"), "{first}");
+    std::fs::remove_file(out.join("000001.npy")).unwrap();
+    let mut c = Command::new(semgrid);
+    args(&mut c);
+    let second = run(&mut c, "predict again");
+    assert!(
+        second.contains("predicted 1 grids") && second.contains("1 already done"),
+        "{second}"
+    );
+    // A GPU provider this build lacks is an error naming it, not a silent CPU run.
+    let o = Command::new(semgrid)
+        .arg("predict")
+        .arg(fixture_model())
+        .arg(&layers)
+        .arg("-o")
+        .arg(t.path().join("x"))
+        .args(["--provider", "cuda"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("cuda"), "{err}");
+}
+
+#[test]
+fn a_missing_or_foreign_onnx_runtime_is_an_error_naming_it() {
+    let t = tempfile::tempdir().unwrap();
+    let layers = t.path().join("layers");
+    std::fs::create_dir_all(&layers).unwrap();
+    semgrid::io::write_npy_f32(
+        &layers.join("000000.npy"),
+        &[5, 501, 1001],
+        &vec![f32::NAN; gridcore::LAYERS_LEN],
+    )
+    .unwrap();
+    // A shared library that is not ONNX Runtime: zlib, on every Debian machine.
+    let foreign = [
+        "/lib/x86_64-linux-gnu/libz.so.1",
+        "/usr/lib/x86_64-linux-gnu/libz.so.1",
+    ]
+    .into_iter()
+    .map(PathBuf::from)
+    .find(|p| p.exists());
+    let missing = t.path().join("libonnxruntime.so.0.0.0");
+    let mut cases = vec![(missing.clone(), "no such file".to_string())];
+    if let Some(f) = foreign {
+        cases.push((f, "not an ONNX Runtime library".to_string()));
+    }
+    for (lib, want) in cases {
+        let o = Command::new(env!("CARGO_BIN_EXE_semgrid"))
+            .arg("predict")
+            .arg(fixture_model())
+            .arg(&layers)
+            .arg("-o")
+            .arg(t.path().join("pred"))
+            .env("ORT_DYLIB_PATH", &lib)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success(), "{}: accepted", lib.display());
+        assert!(
+            err.contains(&want)
+                && err.contains(&lib.display().to_string())
+                && !err.contains("panicked"),
+            "{}: {err}",
+            lib.display()
+        );
+    }
+}
+
+/// The contract-breaking fixtures of `models/contract/` (made by
+/// `train/python -m semgrid_train.fixtures`, see models/README.md), each with the part of the
+/// message that must name what is wrong.
+const BROKEN: [(&str, &str); 9] = [
+    ("wrong-input-name.onnx", "the input is named \"layers\""),
+    ("wrong-output-name.onnx", "the output is named \"scores\""),
+    ("wrong-channel-count.onnx", "[N, 5, 501, 1001]"),
+    ("wrong-output-shape.onnx", "[N, 12, 501, 1001]"),
+    ("missing-contract-key.onnx", "semgrid.contract is missing"),
+    ("contract-version-2.onnx", "contract version 1"),
+    (
+        "malformed-normalisation.onnx",
+        "semgrid.normalisation: not JSON",
+    ),
+    ("unknown-layer.onnx", "\"elevation\", which is no layer"),
+    ("wrong-classes.onnx", "semgrid.classes"),
+];
+
+#[test]
+fn files_that_break_the_contract_are_refused_naming_what_is_wrong() {
+    let dir = root().join("models/contract");
+    for (file, want) in BROKEN {
+        let path = dir.join(file);
+        assert!(path.is_file(), "{} is missing", path.display());
+        match Segmenter::try_new(&path, SegmenterOptions::default()) {
+            Err(Error::Contract(msg)) => {
+                assert!(msg.contains(want), "{file}: {msg:?} does not say {want:?}")
+            }
+            Err(e) => panic!("{file}: refused with another error: {e}"),
+            Ok(_) => panic!("{file}: accepted"),
+        }
+    }
+    let missing = Segmenter::try_new(&dir.join("no-such.onnx"), SegmenterOptions::default());
+    assert!(matches!(missing, Err(Error::Model(m)) if m.contains("no such file")));
+    let not_onnx = t_file(b"not a model");
+    assert!(matches!(
+        Segmenter::try_new(not_onnx.path(), SegmenterOptions::default()),
+        Err(Error::Model(_))
+    ));
+}
+
+fn t_file(bytes: &[u8]) -> tempfile::NamedTempFile {
+    let mut f = tempfile::Builder::new().suffix(".onnx").tempfile().unwrap();
+    f.write_all(bytes).unwrap();
+    f
+}
