@@ -10,6 +10,8 @@ pub mod kitti;
 pub mod labelconfig;
 pub mod mapper;
 #[cfg(feature = "infer")]
+pub mod pipeline;
+#[cfg(feature = "infer")]
 pub mod predict;
 pub mod render;
 pub mod report;

@@ -25,7 +25,9 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Cmd {
-    /// Simulate a short sequence and generate its dataset: layers, sparse and dense ground truth, PNGs.
+    /// Simulate a short sequence and generate its dataset: layers, sparse and dense ground truth,
+    /// PNGs; then predict every scan with the committed demo model (models/demo-m3l-ido.onnx),
+    /// draw each prediction above its ground truth and print the Sparse and Dense Eval tables.
     Demo {
         /// Output directory (the sequence goes to OUT/sim, the dataset to OUT/dataset).
         #[arg(long, default_value = "demo-out")]
@@ -181,6 +183,36 @@ enum Cmd {
         #[arg(long, default_value_t = 0)]
         threads: usize,
     },
+    /// The whole chain on a SemanticKITTI root: layers and ground truth (as `semgrid dataset`,
+    /// dense where poses exist), a model's prediction of every scan, one PNG per scan of the
+    /// prediction above the sparse and dense ground truth, and the Sparse and Dense Eval tables.
+    ///
+    /// Writes OUT/dataset (as `semgrid dataset`), OUT/pred/sequences/SS/NNNNNN.npy (uint8 class
+    /// ids) and OUT/png/SS_NNNNNN.png. Reruns resume.
+    #[cfg(feature = "infer")]
+    Run {
+        /// The model (e.g. models/demo-m3l-ido.onnx).
+        model: PathBuf,
+        /// SemanticKITTI root (sequences/SS/velodyne, labels, poses.txt, calib.txt).
+        root: PathBuf,
+        /// Output folder.
+        #[arg(short, long)]
+        out: PathBuf,
+        /// Sequences, comma-separated (default: all).
+        #[arg(long, value_delimiter = ',')]
+        sequences: Option<Vec<String>>,
+        /// Execution provider: cpu, or auto (the best this build has: the CPU).
+        #[arg(long, default_value = "auto")]
+        provider: String,
+        /// ONNX Runtime intra-op threads (0: all cores).
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+        /// Worker threads for the layers and ground truth (default: all cores).
+        #[arg(long)]
+        jobs: Option<usize>,
+        #[command(flatten)]
+        map: MapArgs,
+    },
     /// Benchmarks that print measured figures.
     Bench {
         #[command(subcommand)]
@@ -229,6 +261,53 @@ enum BenchCmd {
         /// Scans (.bin).
         #[arg(required = true)]
         scans: Vec<PathBuf>,
+    },
+    /// Time a model on one grid: the whole Segmenter call (normalise + run + argmax) against a
+    /// bare ONNX Runtime run of the same session on the same prepared input, interleaved, in
+    /// this process. The grid is a simulated scan's layers unless --layers gives a file.
+    ///
+    /// Prints as its last line: infer provider=<p> model=<name> median_ms=<x> min_ms=<y>
+    /// max_ms=<z> overhead_pct=<o> (the medians' difference over the bare run's median).
+    #[cfg(feature = "infer")]
+    Infer {
+        /// The model (.onnx).
+        model: PathBuf,
+        /// Execution provider: cpu or auto.
+        #[arg(long, default_value = "auto")]
+        provider: String,
+        /// ONNX Runtime intra-op threads (0: all cores).
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+        /// Timed repetitions of each (after one warm-up).
+        #[arg(long, default_value_t = 20)]
+        reps: usize,
+        /// A layers file (5, 501, 1001) to feed instead of a simulated scan's.
+        #[arg(long)]
+        layers: Option<PathBuf>,
+    },
+    /// Time scan -> layers -> semantic grid on one scan, by stage (medians), so that a user sees
+    /// where the time goes: layers (the mapper, one thread), normalise, run (ONNX Runtime),
+    /// argmax.
+    ///
+    /// Prints as its last line: pipeline model=<name> provider=<p> points=<n> layers_ms=<a>
+    /// normalise_ms=<b> run_ms=<c> argmax_ms=<d> total_ms=<sum>
+    #[cfg(feature = "infer")]
+    Pipeline {
+        /// The scan (.bin).
+        scan: PathBuf,
+        /// The model (.onnx).
+        model: PathBuf,
+        #[command(flatten)]
+        map: MapArgs,
+        /// Execution provider: cpu or auto.
+        #[arg(long, default_value = "auto")]
+        provider: String,
+        /// ONNX Runtime intra-op threads (0: all cores).
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+        /// Timed repetitions (after one warm-up).
+        #[arg(long, default_value_t = 10)]
+        reps: usize,
     },
 }
 
@@ -316,12 +395,48 @@ fn run(cli: Cli) -> Result<()> {
             provider,
             threads,
         } => predict(&model, &layers, &out, &provider, threads),
+        #[cfg(feature = "infer")]
+        Cmd::Run {
+            model,
+            root,
+            out,
+            sequences,
+            provider,
+            threads,
+            jobs,
+            map,
+        } => run_chain(
+            &model, &root, &out, sequences, &provider, threads, jobs, &map,
+        ),
         Cmd::Bench {
             what: BenchCmd::Layers { scan, map, reps },
         } => bench_layers(&scan, &map, reps),
         Cmd::Bench {
             what: BenchCmd::Accuracy { scans },
         } => bench_accuracy(&scans),
+        #[cfg(feature = "infer")]
+        Cmd::Bench {
+            what:
+                BenchCmd::Infer {
+                    model,
+                    provider,
+                    threads,
+                    reps,
+                    layers,
+                },
+        } => bench_infer(&model, &provider, threads, reps, layers.as_deref()),
+        #[cfg(feature = "infer")]
+        Cmd::Bench {
+            what:
+                BenchCmd::Pipeline {
+                    scan,
+                    model,
+                    map,
+                    provider,
+                    threads,
+                    reps,
+                },
+        } => bench_pipeline(&scan, &model, &map, &provider, threads, reps),
         Cmd::Bench {
             what: BenchCmd::Dense { scans, reps },
         } => bench_dense(scans, reps),
@@ -385,10 +500,7 @@ fn run(cli: Cli) -> Result<()> {
 /// `semgrid predict`.
 #[cfg(feature = "infer")]
 fn predict(model: &Path, layers: &Path, out: &Path, provider: &str, threads: usize) -> Result<()> {
-    let provider: gridinfer::Provider = provider.parse().map_err(|e| anyhow::anyhow!("{e}"))?;
-    let options = gridinfer::SegmenterOptions::default()
-        .with_provider(provider)
-        .with_intra_threads(threads);
+    let options = segmenter_options(provider, threads)?;
     let s = semgrid::predict::predict_dir(model, layers, out, options, &|n| bar(n, "grids"))?;
     println!(
         "predicted {} grids in {:.1} s, {} already done; output in {}",
@@ -397,6 +509,71 @@ fn predict(model: &Path, layers: &Path, out: &Path, provider: &str, threads: usi
         s.skipped,
         out.display()
     );
+    Ok(())
+}
+
+/// Segmenter options from the command line's `--provider` and `--threads`.
+#[cfg(feature = "infer")]
+fn segmenter_options(provider: &str, threads: usize) -> Result<gridinfer::SegmenterOptions> {
+    let provider: gridinfer::Provider = provider.parse().map_err(|e| anyhow::anyhow!("{e}"))?;
+    Ok(gridinfer::SegmenterOptions::default()
+        .with_provider(provider)
+        .with_intra_threads(threads))
+}
+
+/// `semgrid run`, and the end of `semgrid demo`.
+#[cfg(feature = "infer")]
+#[allow(clippy::too_many_arguments)]
+fn run_chain(
+    model: &Path,
+    root: &Path,
+    out: &Path,
+    sequences: Option<Vec<String>>,
+    provider: &str,
+    threads: usize,
+    jobs: Option<usize>,
+    map: &MapArgs,
+) -> Result<()> {
+    map.config()?;
+    let options = segmenter_options(provider, threads)?;
+    let dataset = semgrid::dataset::DatasetOptions {
+        root: root.to_path_buf(),
+        out: out.join("dataset"),
+        sequences,
+        dense: true,
+        mode: map.mode.into(),
+        height_offset: map.height_offset,
+        max_range: 50.0,
+        label_config: None,
+        jobs,
+        png: false,
+        shard: None,
+        compress: false,
+    };
+    let s = semgrid::pipeline::run(model, dataset, out, options, &|n, what| bar(n, what))?;
+    println!("layers and ground truth: {}", s.dataset.display());
+    println!(
+        "predictions ({}): {}",
+        semgrid::pipeline::model_name(model),
+        s.predictions.display()
+    );
+    if let Some(first) = s.pngs.first() {
+        println!(
+            "PNGs, prediction above the ground truth: {} ({} files)",
+            first.display(),
+            s.pngs.len()
+        );
+    }
+    match (&s.sparse, &s.dense) {
+        (None, None) => println!("no labels under {}: nothing to evaluate", root.display()),
+        _ => {
+            for (kind, eval) in [("Sparse", &s.sparse), ("Dense", &s.dense)] {
+                if let Some((m, scans)) = eval {
+                    print!("{}", semgrid::report::iou_table(m, kind, *scans));
+                }
+            }
+        }
+    }
     Ok(())
 }
 
@@ -559,6 +736,129 @@ fn eval(
         )?;
         println!("PNG: {}", p.display());
     }
+    Ok(())
+}
+
+/// Median, min and max of timings in ms (sorts them).
+fn spread(ms: &mut [f64]) -> (f64, f64, f64) {
+    ms.sort_by(f64::total_cmp);
+    (ms[ms.len() / 2], ms[0], ms[ms.len() - 1])
+}
+
+/// Milliseconds `f` takes.
+fn time_ms<R>(f: impl FnOnce() -> R) -> (R, f64) {
+    let t = Instant::now();
+    let r = f();
+    (r, t.elapsed().as_secs_f64() * 1e3)
+}
+
+/// `semgrid bench infer`.
+#[cfg(feature = "infer")]
+fn bench_infer(
+    model: &Path,
+    provider: &str,
+    threads: usize,
+    reps: usize,
+    layers: Option<&Path>,
+) -> Result<()> {
+    let values = match layers {
+        Some(p) => semgrid::io::read_layers_f32(p)?,
+        None => {
+            let cfg = SimConfig::default();
+            let (bin, _) = semgrid::simulate::generate_scan(&cfg, 0);
+            let mut mapper = Mapper::new(Mode::Exact, MapperConfig::default())?;
+            mapper.compute(&kitti_points(&bin, Path::new("simulated scan"))?)?;
+            mapper.layers().as_slice().to_vec()
+        }
+    };
+    let view = gridcore::GridLayers::new(&values).map_err(|e| anyhow::anyhow!("layers: {e}"))?;
+    let mut seg = gridinfer::Segmenter::try_new(model, segmenter_options(provider, threads)?)
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let mut grid = vec![0u8; gridcore::CELLS];
+    let err = |e: gridinfer::Error| anyhow::anyhow!("{e}");
+    seg.segment(&view, &mut grid).map_err(err)?;
+    seg.run_prepared(|_| ()).map_err(err)?;
+    let (mut full, mut bare) = (Vec::new(), Vec::new());
+    for _ in 0..reps.max(1) {
+        let (r, ms) = time_ms(|| seg.segment(&view, &mut grid));
+        r.map_err(err)?;
+        full.push(ms);
+        // The same session on the input the call above prepared, nothing around it.
+        let (r, ms) = time_ms(|| seg.run_prepared(|_| ()));
+        r.map_err(err)?;
+        bare.push(ms);
+    }
+    let (med, min, max) = spread(&mut full);
+    let (bare_med, bare_min, _) = spread(&mut bare);
+    println!("bare ONNX Runtime run: median_ms={bare_med:.3} min_ms={bare_min:.3}");
+    println!(
+        "infer provider={} model={} median_ms={med:.3} min_ms={min:.3} max_ms={max:.3} overhead_pct={:.2}",
+        provider_name(seg.provider()),
+        semgrid::pipeline::model_name(model),
+        (med - bare_med) / bare_med * 100.0
+    );
+    Ok(())
+}
+
+#[cfg(feature = "infer")]
+fn provider_name(p: gridinfer::Provider) -> &'static str {
+    match p {
+        gridinfer::Provider::Cpu => "cpu",
+        _ => "auto",
+    }
+}
+
+/// `semgrid bench pipeline`.
+#[cfg(feature = "infer")]
+fn bench_pipeline(
+    scan: &Path,
+    model: &Path,
+    map: &MapArgs,
+    provider: &str,
+    threads: usize,
+    reps: usize,
+) -> Result<()> {
+    let bytes = semgrid::io::read_scan_bytes(scan)?;
+    let points = kitti_points(&bytes, scan)?;
+    let mut mapper = Mapper::new(map.mode.into(), map.config()?)?;
+    let mut seg = gridinfer::Segmenter::try_new(model, segmenter_options(provider, threads)?)
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let err = |e: gridinfer::Error| anyhow::anyhow!("{e}");
+    let mut logits = vec![0f32; gridcore::CLASSES * gridcore::CELLS];
+    let mut grid = vec![0u8; gridcore::CELLS];
+    // The argmax is timed on a copy of the logits (taken once), the run without that copy.
+    mapper.compute(&points)?;
+    seg.logits(&mapper.layers(), &mut logits).map_err(err)?;
+    let mut scratch = vec![0f32; 2 * gridcore::CELLS];
+    let mut stages: [Vec<f64>; 4] = Default::default();
+    for rep in 0..=reps.max(1) {
+        let (r, layers_ms) = time_ms(|| mapper.compute(&points));
+        r?;
+        let (_, norm_ms) = time_ms(|| seg.prepare(&mapper.layers()));
+        let (r, run_ms) = time_ms(|| seg.run_prepared(|_| ()));
+        r.map_err(err)?;
+        let (_, argmax_ms) = time_ms(|| gridinfer::argmax_into(&logits, &mut grid, &mut scratch));
+        if rep > 0 {
+            for (s, v) in stages
+                .iter_mut()
+                .zip([layers_ms, norm_ms, run_ms, argmax_ms])
+            {
+                s.push(v);
+            }
+        }
+    }
+    let med: Vec<f64> = stages.iter_mut().map(|s| spread(s).0).collect();
+    println!(
+        "pipeline model={} provider={} points={} layers_ms={:.3} normalise_ms={:.3} run_ms={:.3} argmax_ms={:.3} total_ms={:.3}",
+        semgrid::pipeline::model_name(model),
+        provider_name(seg.provider()),
+        points.len(),
+        med[0],
+        med[1],
+        med[2],
+        med[3],
+        med.iter().sum::<f64>()
+    );
     Ok(())
 }
 
@@ -788,7 +1088,7 @@ fn demo(out: &Path, scans: usize, seed: u64, map: MapArgs) -> Result<()> {
         sim.sequence_dir.display()
     );
     let data = out.join("dataset");
-    dataset(&semgrid::dataset::DatasetOptions {
+    let options = semgrid::dataset::DatasetOptions {
         root: sim_root,
         out: data.clone(),
         sequences: None,
@@ -801,7 +1101,20 @@ fn demo(out: &Path, scans: usize, seed: u64, map: MapArgs) -> Result<()> {
         png: true,
         shard: None,
         compress: false,
-    })?;
+    };
+    #[cfg(feature = "infer")]
+    let predicted = {
+        let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/demo-m3l-ido.onnx");
+        semgrid::pipeline::run(
+            &model,
+            options,
+            out,
+            gridinfer::SegmenterOptions::default(),
+            &|n, what| bar(n, what),
+        )?
+    };
+    #[cfg(not(feature = "infer"))]
+    dataset(&options)?;
     let png = data.join("sequences/00/png");
     println!(
         "grid maps: {} (float32 (5, 501, 1001) .npy)",
@@ -818,5 +1131,23 @@ fn demo(out: &Path, scans: usize, seed: u64, map: MapArgs) -> Result<()> {
         png.join("000000_observability.png").display(),
         png.join("000000_dense_gt.png").display()
     );
+    #[cfg(feature = "infer")]
+    {
+        println!(
+            "predicted semantic grids (models/demo-m3l-ido.onnx, trained on other simulated streets): {}",
+            predicted.predictions.display()
+        );
+        if let Some(first) = predicted.pngs.first() {
+            println!(
+                "prediction above the sparse and dense ground truth: {}",
+                first.display()
+            );
+        }
+        for (kind, eval) in [("Sparse", &predicted.sparse), ("Dense", &predicted.dense)] {
+            if let Some((m, n)) = eval {
+                print!("{}", semgrid::report::iou_table(m, kind, *n));
+            }
+        }
+    }
     Ok(())
 }

@@ -388,7 +388,12 @@ pub fn write_semantic_png(
             WHITE,
         );
     }
-    let x = COLS + extra + 10;
+    draw_legend(&mut c, COLS + extra + 10);
+    c.save_png(path)
+}
+
+/// Draws the class legend (12 classes and unlabeled) with its left edge at `x`.
+fn draw_legend(c: &mut Canvas, x: usize) {
     for (k, name) in gridcore::CLASS_NAMES.iter().enumerate() {
         let y = TITLE_H + 20 + k * 22;
         for dy in 0..12 {
@@ -414,6 +419,28 @@ pub fn write_semantic_png(
         }
     }
     c.text(x + 24, y + 2, "unlabeled", WHITE);
+}
+
+/// Writes class grids (`ROWS x COLS` class ids each) one above the other, each under its
+/// caption, with one legend: e.g. a prediction above the sparse and dense ground truth.
+pub fn write_semantic_panels(path: &Path, panels: &[(&str, &[u8])], title: &str) -> Result<()> {
+    let panel_h = ROWS + TITLE_H;
+    let mut c = Canvas::new(COLS + PANEL_W, TITLE_H + panels.len() * panel_h, [0, 0, 0]);
+    c.text(8, 10, title, WHITE);
+    for (p, (caption, classes)) in panels.iter().enumerate() {
+        let y0 = TITLE_H + p * panel_h;
+        c.text(8, y0 + 10, caption, WHITE);
+        for row in 0..ROWS {
+            for col in 0..COLS {
+                let k = classes
+                    .get(row * COLS + col)
+                    .copied()
+                    .unwrap_or(gridcore::UNLABELED);
+                c.set(col, y0 + TITLE_H + row, class_colour(k));
+            }
+        }
+    }
+    draw_legend(&mut c, COLS + 10);
     c.save_png(path)
 }
 

@@ -306,6 +306,22 @@ fn demo_writes_layers_and_pngs() {
             );
         }
     }
+    // It ends with the demo model's prediction of each scan, drawn above the ground truth,
+    // and both evaluation tables.
+    #[cfg(feature = "infer")]
+    {
+        for k in ["000000", "000001"] {
+            let p = out.join(format!("pred/sequences/00/{k}.npy"));
+            assert_eq!(read_grid(&p).len(), 501 * 1001);
+            let png = image::open(out.join(format!("png/00_{k}.png"))).unwrap();
+            // Three panels of 501 rows under their captions, one title.
+            assert!(png.height() > 3 * 501 && png.width() > 1001);
+        }
+        assert!(
+            msg.contains("Sparse Eval: 2 scans") && msg.contains("Dense Eval: 2 scans"),
+            "{msg}"
+        );
+    }
 }
 
 fn read_grid(path: &Path) -> Vec<u8> {

@@ -283,3 +283,51 @@ fn t_file(bytes: &[u8]) -> tempfile::NamedTempFile {
     f.write_all(bytes).unwrap();
     f
 }
+
+#[test]
+fn the_inference_benchmarks_print_their_figures_last() {
+    let semgrid = env!("CARGO_BIN_EXE_semgrid");
+    let last = |args: &[&str]| -> String {
+        let text = run(Command::new(semgrid).args(args), &args.join(" "));
+        text.lines().last().unwrap_or("").to_string()
+    };
+    let model = fixture_model();
+    let m = model.to_str().unwrap();
+    let line = last(&["bench", "infer", m, "--reps", "2", "--threads", "1"]);
+    assert!(
+        line.starts_with("infer provider=cpu model=fixture-m3l-ido median_ms=")
+            && ["min_ms=", "max_ms=", "overhead_pct="]
+                .iter()
+                .all(|k| line.contains(k)),
+        "{line}"
+    );
+    let t = tempfile::tempdir().unwrap();
+    run(
+        Command::new(semgrid)
+            .args(["simulate", "--scans", "1", "--out"])
+            .arg(t.path()),
+        "simulate",
+    );
+    let scan = t.path().join("sequences/00/velodyne/000000.bin");
+    let line = last(&[
+        "bench",
+        "pipeline",
+        scan.to_str().unwrap(),
+        m,
+        "--reps",
+        "2",
+    ]);
+    let keys = [
+        "points=",
+        "layers_ms=",
+        "normalise_ms=",
+        "run_ms=",
+        "argmax_ms=",
+        "total_ms=",
+    ];
+    assert!(
+        line.starts_with("pipeline model=fixture-m3l-ido provider=cpu")
+            && keys.iter().all(|k| line.contains(k)),
+        "{line}"
+    );
+}

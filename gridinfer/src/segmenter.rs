@@ -8,6 +8,9 @@ use ort::session::{RunOptions, Session};
 use ort::value::{Tensor, TensorRef, ValueType};
 use std::path::Path;
 
+/// Whole counts up to this (exclusive) are looked up in a `log1p` channel (256 KB per channel).
+const COUNT_TABLE: usize = 1 << 16;
+
 /// Where the model runs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 #[non_exhaustive]
@@ -74,9 +77,37 @@ pub struct Segmenter {
     contract: Contract,
     /// The normalised input, `[1, C, 501, 1001]`, rewritten per scan.
     input: Vec<f32>,
+    /// Scratch of the argmax (see [`argmax_into`]).
+    best: Vec<f32>,
+    /// Per channel: for a `log1p` channel (observability, a count of rays) the normalised value
+    /// of every whole count below [`COUNT_TABLE`], computed once by the same `apply` (the
+    /// logarithm is most of the normalisation's cost); empty for the other channels.
+    counts: Vec<Vec<f32>>,
     /// Run options holding the preallocated `logits` output, `[1, 12, 501, 1001]`.
     options: RunOptions<ort::session::HasSelectedOutputs>,
     provider: Provider,
+}
+
+/// One run of `session` on `input` (`[1, channels, 501, 1001]`) with the preallocated output
+/// of `options`; `f` gets the logits.
+fn run_session<R>(
+    session: &mut Session,
+    options: &RunOptions<ort::session::HasSelectedOutputs>,
+    input: &[f32],
+    channels: usize,
+    f: impl FnOnce(&[f32]) -> R,
+) -> Result<R, Error> {
+    let input =
+        TensorRef::from_array_view(([1usize, channels, gridcore::ROWS, gridcore::COLS], input))?;
+    let outputs = session.run_with_options(ort::inputs!["grid" => input], options)?;
+    let (_, logits) = outputs["logits"].try_extract_tensor::<f32>()?;
+    if logits.len() != CLASSES * CELLS {
+        return Err(Error::Model(format!(
+            "the model returned {} logits, not 12 x 501 x 1001",
+            logits.len()
+        )));
+    }
+    Ok(f(logits))
 }
 
 fn port(name: &str, ty: &ValueType) -> Port {
@@ -120,6 +151,17 @@ impl Segmenter {
                 .map_err(|why| Error::Contract(format!("{}: {why}", path.display())))?
         };
         let c = contract.inputs.len();
+        let counts: Vec<Vec<f32>> = contract
+            .normalisation
+            .iter()
+            .map(|n| {
+                if n.log1p {
+                    (0..COUNT_TABLE).map(|k| n.apply(k as f32)).collect()
+                } else {
+                    Vec::new()
+                }
+            })
+            .collect();
         let logits = Tensor::<f32>::new(
             &ort::memory::Allocator::default(),
             [1usize, CLASSES, gridcore::ROWS, gridcore::COLS],
@@ -130,6 +172,8 @@ impl Segmenter {
             session,
             contract,
             input: vec![0.0; c * CELLS],
+            best: vec![0.0; 2 * CELLS],
+            counts,
             options: options_run,
             provider: match options.provider {
                 Provider::Auto | Provider::Cpu => Provider::Cpu,
@@ -149,37 +193,41 @@ impl Segmenter {
 
     /// Normalises the contract's channels of `layers` into the reused input buffer.
     pub fn prepare(&mut self, layers: &GridLayers<'_>) {
-        for ((&layer, norm), dst) in self
+        for (((&layer, norm), table), dst) in self
             .contract
             .inputs
             .iter()
             .zip(&self.contract.normalisation)
+            .zip(&self.counts)
             .zip(self.input.chunks_exact_mut(CELLS))
         {
-            for (d, &v) in dst.iter_mut().zip(layers.layer(layer)) {
-                *d = norm.apply(v);
+            let src = layers.layer(layer);
+            if table.is_empty() {
+                for (d, &v) in dst.iter_mut().zip(src) {
+                    *d = norm.apply(v);
+                }
+                continue;
+            }
+            for (d, &v) in dst.iter_mut().zip(src) {
+                // A whole count below the table's end: the value `apply` gave it, looked up.
+                let n = v as usize;
+                *d = match table.get(n) {
+                    Some(&t) if n as f32 == v => t,
+                    _ => norm.apply(v),
+                };
             }
         }
     }
 
     /// Runs the model on the prepared input; `f` gets the logits, `[12, 501, 1001]`.
     pub fn run_prepared<R>(&mut self, f: impl FnOnce(&[f32]) -> R) -> Result<R, Error> {
-        let c = self.contract.inputs.len();
-        let input = TensorRef::from_array_view((
-            [1usize, c, gridcore::ROWS, gridcore::COLS],
-            &self.input[..],
-        ))?;
-        let outputs = self
-            .session
-            .run_with_options(ort::inputs!["grid" => input], &self.options)?;
-        let (_, logits) = outputs["logits"].try_extract_tensor::<f32>()?;
-        if logits.len() != CLASSES * CELLS {
-            return Err(Error::Model(format!(
-                "the model returned {} logits, not 12 x 501 x 1001",
-                logits.len()
-            )));
-        }
-        Ok(f(logits))
+        run_session(
+            &mut self.session,
+            &self.options,
+            &self.input,
+            self.contract.inputs.len(),
+            f,
+        )
     }
 
     /// The logits of one scan, `[12, 501, 1001]` row-major, into `out` (`12 * CELLS` values).
@@ -204,32 +252,62 @@ impl Segmenter {
             )));
         };
         self.prepare(layers);
-        self.run_prepared(|logits| argmax(logits, out))
+        let best = &mut self.best;
+        run_session(
+            &mut self.session,
+            &self.options,
+            &self.input,
+            self.contract.inputs.len(),
+            |logits| argmax_into(logits, out, best),
+        )
     }
 }
 
 /// Per cell, the class with the largest of its 12 logits (`logits` is `[12, 501, 1001]`), ties
 /// to the lower class id; a NaN logit wins over numbers, the first NaN over later ones (as
-/// NumPy's `argmax`, which the training package uses). Writes `CELLS` values.
-pub fn argmax(logits: &[f32], out: &mut [u8]) {
+/// NumPy's `argmax`, which the training package uses). Writes `CELLS` values into `out`;
+/// `scratch` (`2 * CELLS` values: the best logit and its class so far, both as f32 so that the
+/// loops over whole planes vectorise) is overwritten.
+pub fn argmax_into(logits: &[f32], out: &mut [u8], scratch: &mut [f32]) {
+    let Some(scratch) = scratch.get_mut(..2 * CELLS) else {
+        return;
+    };
+    let (best, class) = scratch.split_at_mut(CELLS);
+    let (Some(out), Some(first)) = (out.get_mut(..CELLS), logits.get(..CELLS)) else {
+        return;
+    };
     if logits.len() < CLASSES * CELLS {
         return;
     }
-    for (i, o) in out.iter_mut().enumerate().take(CELLS) {
-        let mut best = 0u8;
-        let mut top = logits[i];
+    best.copy_from_slice(first);
+    class.fill(0.0);
+    // In blocks of cells small enough for the best / class scratch to stay in L1 while the 11
+    // other planes stream past: one pass over the logits, not eleven over the scratch.
+    const BLOCK: usize = 2048;
+    for start in (0..CELLS).step_by(BLOCK) {
+        let end = (start + BLOCK).min(CELLS);
+        let (b_blk, c_blk) = (&mut best[start..end], &mut class[start..end]);
         for k in 1..CLASSES {
-            if top.is_nan() {
-                break;
-            }
-            let v = logits[k * CELLS + i];
-            if v > top || v.is_nan() {
-                top = v;
-                best = k as u8;
+            let plane = &logits[k * CELLS + start..k * CELLS + end];
+            let kf = k as f32;
+            for ((b, c), &v) in b_blk.iter_mut().zip(c_blk.iter_mut()).zip(plane) {
+                // Greater, or the first NaN after numbers; a NaN already held stays.
+                let take = (v > *b) | (v.is_nan() & !b.is_nan());
+                *b = if take { v } else { *b };
+                *c = if take { kf } else { *c };
             }
         }
-        *o = best;
     }
+    for (o, &c) in out.iter_mut().zip(class.iter()) {
+        *o = c as u8;
+    }
+}
+
+/// [`argmax_into`] with scratch of its own (allocates `2 * CELLS` f32: use `argmax_into` per
+/// scan).
+pub fn argmax(logits: &[f32], out: &mut [u8]) {
+    let mut scratch = vec![0f32; 2 * CELLS];
+    argmax_into(logits, out, &mut scratch);
 }
 
 #[cfg(test)]
