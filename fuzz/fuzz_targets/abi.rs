@@ -193,7 +193,10 @@ fuzz_target!(|c: Case| {
     }
 
     // The label encoder on the same points, with as many labels as there are (or fewer).
-    let grid_len = length(c.grid_len, grids, GRIDCORE_CELLS, f.grid.len());
+    // Encoding a whole grid reads 6 M class counts (under the sanitizers and the fuzzer's
+    // comparison tracing, most of an input's time): rarer still than the other grid work.
+    let encode_grid = grids && now_and_then!(8);
+    let grid_len = length(c.grid_len, encode_grid, GRIDCORE_CELLS, f.grid.len());
     let labels = if c.labels.len() >= count {
         c.labels.as_ptr()
     } else {
