@@ -1,0 +1,63 @@
+//! What one scan allocates once the segmenter is warm, counted by a global allocator: no
+//! buffer of grid size (the input, output and argmax scratch are made once), and how many
+//! small allocations ort still makes per run.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+
+struct Counting;
+
+static ON: AtomicBool = AtomicBool::new(false);
+static COUNT: AtomicUsize = AtomicUsize::new(0);
+static LARGEST: AtomicUsize = AtomicUsize::new(0);
+static BYTES: AtomicUsize = AtomicUsize::new(0);
+
+// SAFETY: forwards to the system allocator; only counts.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        if ON.load(Ordering::Relaxed) {
+            COUNT.fetch_add(1, Ordering::Relaxed);
+            BYTES.fetch_add(layout.size(), Ordering::Relaxed);
+            LARGEST.fetch_max(layout.size(), Ordering::Relaxed);
+        }
+        // SAFETY: the caller's layout, passed on.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: ptr came from System.alloc with this layout.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+#[test]
+fn a_warm_segmenter_allocates_no_grid_sized_buffer_per_scan() {
+    let model = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../models/fixture-m3l-ido.onnx"
+    );
+    let mut seg = gridinfer::Segmenter::try_new(
+        model.as_ref(),
+        gridinfer::SegmenterOptions::default().with_intra_threads(1),
+    )
+    .unwrap();
+    let values = vec![1.0f32; gridcore::LAYERS_LEN];
+    let layers = gridcore::GridLayers::new(&values).unwrap();
+    let mut out = vec![0u8; gridcore::CELLS];
+    seg.segment(&layers, &mut out).unwrap(); // warm-up
+    ON.store(true, Ordering::Relaxed);
+    for _ in 0..3 {
+        seg.segment(&layers, &mut out).unwrap();
+    }
+    ON.store(false, Ordering::Relaxed);
+    let (n, bytes, largest) = (
+        COUNT.load(Ordering::Relaxed) / 3,
+        BYTES.load(Ordering::Relaxed) / 3,
+        LARGEST.load(Ordering::Relaxed),
+    );
+    eprintln!("per scan: {n} Rust allocations, {bytes} bytes, the largest {largest} bytes");
+    // A grid plane is 2 MB (f32) or 0.5 MB (u8): nothing near that may be allocated per scan.
+    assert!(largest < 64 * 1024, "a {largest}-byte allocation per scan");
+}
