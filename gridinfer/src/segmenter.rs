@@ -78,7 +78,7 @@ pub struct Segmenter {
     /// The normalised input, `[1, C, 501, 1001]`, rewritten per scan.
     input: Vec<f32>,
     /// Scratch of the argmax (see [`argmax_into`]).
-    best: Vec<f32>,
+    argmax_scratch: Vec<f32>,
     /// Per channel: for a `log1p` channel (observability, a count of rays) the normalised value
     /// of every whole count below [`COUNT_TABLE`], computed once by the same `apply` (the
     /// logarithm is most of the normalisation's cost); empty for the other channels.
@@ -172,7 +172,7 @@ impl Segmenter {
             session,
             contract,
             input: vec![0.0; c * CELLS],
-            best: vec![0.0; 2 * CELLS],
+            argmax_scratch: vec![0.0; 2 * CELLS],
             counts,
             options: options_run,
             provider: match options.provider {
@@ -252,13 +252,13 @@ impl Segmenter {
             )));
         };
         self.prepare(layers);
-        let best = &mut self.best;
+        let scratch = &mut self.argmax_scratch;
         run_session(
             &mut self.session,
             &self.options,
             &self.input,
             self.contract.inputs.len(),
-            |logits| argmax_into(logits, out, best),
+            |logits| argmax_into(logits, out, scratch),
         )
     }
 }
