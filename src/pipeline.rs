@@ -62,19 +62,18 @@ pub fn run(
         predict_dir(model, &dir.join("layers"), &pred, options.clone(), &|n| {
             progress(n, "grids")
         })?;
-        for (kind, gt, observed) in [
-            ("sparse", dir.join("sparse_gt"), None),
-            ("dense", dir.join("dense_gt"), Some(dir.join("layers"))),
+        for (slot, gt, observed) in [
+            (&mut summary.sparse, dir.join("sparse_gt"), None),
+            (
+                &mut summary.dense,
+                dir.join("dense_gt"),
+                Some(dir.join("layers")),
+            ),
         ] {
             if !gt.is_dir() || crate::eval::array_files(&gt)?.is_empty() {
                 continue;
             }
             let (m, n) = crate::eval::evaluate(&pred, &gt, observed.as_deref())?;
-            let slot = if kind == "sparse" {
-                &mut summary.sparse
-            } else {
-                &mut summary.dense
-            };
             match slot {
                 Some((total, scans)) => {
                     total.merge(&m);

@@ -73,7 +73,7 @@ fn fetch(cache: &Path) -> Result<(), Error> {
         )));
     }
     eprintln!(
-        "gridinfer: fetching ONNX Runtime {ORT_VERSION} (the onnxruntime wheel from PyPI, ~17 MB) into {} with pip; once, later runs reuse it (set ORT_DYLIB_PATH to use your own)",
+        "gridinfer: fetching ONNX Runtime {ORT_VERSION} (the onnxruntime wheel from PyPI, ~24 MB) into {} with pip; once, later runs reuse it (set ORT_DYLIB_PATH to use your own)",
         cache.display()
     );
     let io = |what: &str, e: std::io::Error| Error::Runtime(format!("{what}: {e}"));
