@@ -637,11 +637,11 @@ fn bench_layers(scan: &Path, map: &MapArgs, reps: usize) -> Result<()> {
     mapper.compute(&points)?;
     let mut ms = Vec::with_capacity(reps.max(1));
     for _ in 0..reps.max(1) {
-        let t = Instant::now();
-        std::hint::black_box(mapper.compute(&points)?);
-        ms.push(t.elapsed().as_secs_f64() * 1e3);
+        let (r, t) = time_ms(|| std::hint::black_box(mapper.compute(&points)));
+        r?;
+        ms.push(t);
     }
-    ms.sort_by(f64::total_cmp);
+    let (median, min, max) = spread(&mut ms);
     if let Some(lut_entries) = mapper.lut_entries() {
         println!("polar lookup table: {lut_entries} entries");
     }
@@ -655,12 +655,9 @@ fn bench_layers(scan: &Path, map: &MapArgs, reps: usize) -> Result<()> {
         f.lut
     );
     println!(
-        "layers mode={} points={} median_ms={:.3} min_ms={:.3} max_ms={:.3}",
+        "layers mode={} points={} median_ms={median:.3} min_ms={min:.3} max_ms={max:.3}",
         mode.name(),
         points.len(),
-        ms[ms.len() / 2],
-        ms[0],
-        ms[ms.len() - 1]
     );
     Ok(())
 }
@@ -890,21 +887,18 @@ fn bench_dense(scans: usize, reps: usize) -> Result<()> {
         .sum::<Result<usize>>()?;
     let mut ms = Vec::new();
     for _ in 0..reps.max(1) {
-        let start = Instant::now();
-        std::hint::black_box(gt.dense(&seq, t, &mut cache, &mut out)?);
-        ms.push(start.elapsed().as_secs_f64() * 1e3);
+        let (r, t_ms) = time_ms(|| std::hint::black_box(gt.dense(&seq, t, &mut cache, &mut out)));
+        r?;
+        ms.push(t_ms);
     }
-    ms.sort_by(f64::total_cmp);
+    let (median, min, max) = spread(&mut ms);
     println!(
         "dense frame {t}: {} labelled cells, {} moving cells",
         first.labelled, first.moving_cells
     );
     println!(
-        "dense scans={} points={points} median_ms={:.1} min_ms={:.1} max_ms={:.1}",
+        "dense scans={} points={points} median_ms={median:.1} min_ms={min:.1} max_ms={max:.1}",
         first.aggregated,
-        ms[ms.len() / 2],
-        ms[0],
-        ms[ms.len() - 1]
     );
     Ok(())
 }
