@@ -176,12 +176,8 @@ enum Cmd {
         /// Output folder.
         #[arg(short, long)]
         out: PathBuf,
-        /// Execution provider: cpu, or auto (the best this build has: the CPU).
-        #[arg(long, default_value = "auto")]
-        provider: String,
-        /// ONNX Runtime intra-op threads (0: all cores).
-        #[arg(long, default_value_t = 0)]
-        threads: usize,
+        #[command(flatten)]
+        gpu: ProviderArgs,
     },
     /// The whole chain on a SemanticKITTI root: layers and ground truth (as `semgrid dataset`,
     /// dense where poses exist), a model's prediction of every scan, one PNG per scan of the
@@ -201,12 +197,8 @@ enum Cmd {
         /// Sequences, comma-separated (default: all).
         #[arg(long, value_delimiter = ',')]
         sequences: Option<Vec<String>>,
-        /// Execution provider: cpu, or auto (the best this build has: the CPU).
-        #[arg(long, default_value = "auto")]
-        provider: String,
-        /// ONNX Runtime intra-op threads (0: all cores).
-        #[arg(long, default_value_t = 0)]
-        threads: usize,
+        #[command(flatten)]
+        gpu: ProviderArgs,
         /// Worker threads for the layers and ground truth (default: all cores).
         #[arg(long)]
         jobs: Option<usize>,
@@ -272,12 +264,8 @@ enum BenchCmd {
     Infer {
         /// The model (.onnx).
         model: PathBuf,
-        /// Execution provider: cpu or auto.
-        #[arg(long, default_value = "auto")]
-        provider: String,
-        /// ONNX Runtime intra-op threads (0: all cores).
-        #[arg(long, default_value_t = 0)]
-        threads: usize,
+        #[command(flatten)]
+        gpu: ProviderArgs,
         /// Timed repetitions of each (after one warm-up).
         #[arg(long, default_value_t = 20)]
         reps: usize,
@@ -299,16 +287,32 @@ enum BenchCmd {
         model: PathBuf,
         #[command(flatten)]
         map: MapArgs,
-        /// Execution provider: cpu or auto.
-        #[arg(long, default_value = "auto")]
-        provider: String,
-        /// ONNX Runtime intra-op threads (0: all cores).
-        #[arg(long, default_value_t = 0)]
-        threads: usize,
+        #[command(flatten)]
+        gpu: ProviderArgs,
         /// Timed repetitions (after one warm-up).
         #[arg(long, default_value_t = 10)]
         reps: usize,
     },
+}
+
+/// Where a model runs.
+#[cfg(feature = "infer")]
+#[derive(Args, Clone)]
+struct ProviderArgs {
+    /// Execution provider: cpu, cuda, tensorrt (builds with the `cuda` / `tensorrt` features and
+    /// an ONNX Runtime with them, via ORT_DYLIB_PATH), or auto (the best available; a GPU
+    /// provider that cannot be used falls back to the CPU with a warning).
+    #[arg(long, default_value = "auto")]
+    provider: String,
+    /// Make a fallback from the GPU provider to the CPU an error.
+    #[arg(long)]
+    require_gpu: bool,
+    /// GPU device id.
+    #[arg(long, default_value_t = 0)]
+    device: i32,
+    /// ONNX Runtime intra-op threads (0: all cores).
+    #[arg(long, default_value_t = 0)]
+    threads: usize,
 }
 
 #[derive(Args, Clone, Copy)]
@@ -392,22 +396,18 @@ fn run(cli: Cli) -> Result<()> {
             model,
             layers,
             out,
-            provider,
-            threads,
-        } => predict(&model, &layers, &out, &provider, threads),
+            gpu,
+        } => predict(&model, &layers, &out, &gpu),
         #[cfg(feature = "infer")]
         Cmd::Run {
             model,
             root,
             out,
             sequences,
-            provider,
-            threads,
+            gpu,
             jobs,
             map,
-        } => run_chain(
-            &model, &root, &out, sequences, &provider, threads, jobs, &map,
-        ),
+        } => run_chain(&model, &root, &out, sequences, &gpu, jobs, &map),
         Cmd::Bench {
             what: BenchCmd::Layers { scan, map, reps },
         } => bench_layers(&scan, &map, reps),
@@ -419,12 +419,11 @@ fn run(cli: Cli) -> Result<()> {
             what:
                 BenchCmd::Infer {
                     model,
-                    provider,
-                    threads,
+                    gpu,
                     reps,
                     layers,
                 },
-        } => bench_infer(&model, &provider, threads, reps, layers.as_deref()),
+        } => bench_infer(&model, &gpu, reps, layers.as_deref()),
         #[cfg(feature = "infer")]
         Cmd::Bench {
             what:
@@ -432,11 +431,10 @@ fn run(cli: Cli) -> Result<()> {
                     scan,
                     model,
                     map,
-                    provider,
-                    threads,
+                    gpu,
                     reps,
                 },
-        } => bench_pipeline(&scan, &model, &map, &provider, threads, reps),
+        } => bench_pipeline(&scan, &model, &map, &gpu, reps),
         Cmd::Bench {
             what: BenchCmd::Dense { scans, reps },
         } => bench_dense(scans, reps),
@@ -499,8 +497,8 @@ fn run(cli: Cli) -> Result<()> {
 
 /// `semgrid predict`.
 #[cfg(feature = "infer")]
-fn predict(model: &Path, layers: &Path, out: &Path, provider: &str, threads: usize) -> Result<()> {
-    let options = segmenter_options(provider, threads)?;
+fn predict(model: &Path, layers: &Path, out: &Path, gpu: &ProviderArgs) -> Result<()> {
+    let options = segmenter_options(gpu)?;
     let s = semgrid::predict::predict_dir(model, layers, out, options, &|n| bar(n, "grids"))?;
     println!(
         "predicted {} grids in {:.1} s, {} already done; output in {}",
@@ -512,13 +510,15 @@ fn predict(model: &Path, layers: &Path, out: &Path, provider: &str, threads: usi
     Ok(())
 }
 
-/// Segmenter options from the command line's `--provider` and `--threads`.
+/// Segmenter options from the command line.
 #[cfg(feature = "infer")]
-fn segmenter_options(provider: &str, threads: usize) -> Result<gridinfer::SegmenterOptions> {
-    let provider: gridinfer::Provider = provider.parse().map_err(|e| anyhow::anyhow!("{e}"))?;
+fn segmenter_options(gpu: &ProviderArgs) -> Result<gridinfer::SegmenterOptions> {
+    let provider: gridinfer::Provider = gpu.provider.parse().map_err(|e| anyhow::anyhow!("{e}"))?;
     Ok(gridinfer::SegmenterOptions::default()
         .with_provider(provider)
-        .with_intra_threads(threads))
+        .with_intra_threads(gpu.threads)
+        .with_device_id(gpu.device)
+        .with_require_gpu(gpu.require_gpu))
 }
 
 /// `semgrid run`, and the end of `semgrid demo`.
@@ -529,13 +529,12 @@ fn run_chain(
     root: &Path,
     out: &Path,
     sequences: Option<Vec<String>>,
-    provider: &str,
-    threads: usize,
+    gpu: &ProviderArgs,
     jobs: Option<usize>,
     map: &MapArgs,
 ) -> Result<()> {
     map.config()?;
-    let options = segmenter_options(provider, threads)?;
+    let options = segmenter_options(gpu)?;
     let dataset = semgrid::dataset::DatasetOptions {
         root: root.to_path_buf(),
         out: out.join("dataset"),
@@ -751,13 +750,7 @@ fn time_ms<R>(f: impl FnOnce() -> R) -> (R, f64) {
 
 /// `semgrid bench infer`.
 #[cfg(feature = "infer")]
-fn bench_infer(
-    model: &Path,
-    provider: &str,
-    threads: usize,
-    reps: usize,
-    layers: Option<&Path>,
-) -> Result<()> {
+fn bench_infer(model: &Path, gpu: &ProviderArgs, reps: usize, layers: Option<&Path>) -> Result<()> {
     let values = match layers {
         Some(p) => semgrid::io::read_layers_f32(p)?,
         None => {
@@ -769,7 +762,7 @@ fn bench_infer(
         }
     };
     let view = gridcore::GridLayers::new(&values).map_err(|e| anyhow::anyhow!("layers: {e}"))?;
-    let mut seg = gridinfer::Segmenter::try_new(model, segmenter_options(provider, threads)?)
+    let mut seg = gridinfer::Segmenter::try_new(model, segmenter_options(gpu)?)
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     let mut grid = vec![0u8; gridcore::CELLS];
     let err = |e: gridinfer::Error| anyhow::anyhow!("{e}");
@@ -790,19 +783,11 @@ fn bench_infer(
     println!("bare ONNX Runtime run: median_ms={bare_med:.3} min_ms={bare_min:.3}");
     println!(
         "infer provider={} model={} median_ms={med:.3} min_ms={min:.3} max_ms={max:.3} overhead_pct={:.2}",
-        provider_name(seg.provider()),
+        seg.provider().name(),
         semgrid::pipeline::model_name(model),
         (med - bare_med) / bare_med * 100.0
     );
     Ok(())
-}
-
-#[cfg(feature = "infer")]
-fn provider_name(p: gridinfer::Provider) -> &'static str {
-    match p {
-        gridinfer::Provider::Cpu => "cpu",
-        _ => "auto",
-    }
 }
 
 /// `semgrid bench pipeline`.
@@ -811,14 +796,13 @@ fn bench_pipeline(
     scan: &Path,
     model: &Path,
     map: &MapArgs,
-    provider: &str,
-    threads: usize,
+    gpu: &ProviderArgs,
     reps: usize,
 ) -> Result<()> {
     let bytes = semgrid::io::read_scan_bytes(scan)?;
     let points = kitti_points(&bytes, scan)?;
     let mut mapper = Mapper::new(map.mode.into(), map.config()?)?;
-    let mut seg = gridinfer::Segmenter::try_new(model, segmenter_options(provider, threads)?)
+    let mut seg = gridinfer::Segmenter::try_new(model, segmenter_options(gpu)?)
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     let err = |e: gridinfer::Error| anyhow::anyhow!("{e}");
     let mut logits = vec![0f32; gridcore::CLASSES * gridcore::CELLS];
@@ -848,7 +832,7 @@ fn bench_pipeline(
     println!(
         "pipeline model={} provider={} points={} layers_ms={:.3} normalise_ms={:.3} run_ms={:.3} argmax_ms={:.3} total_ms={:.3}",
         semgrid::pipeline::model_name(model),
-        provider_name(seg.provider()),
+        seg.provider().name(),
         points.len(),
         med[0],
         med[1],

@@ -17,8 +17,25 @@ const COUNT_TABLE: usize = 1 << 16;
 pub enum Provider {
     /// ONNX Runtime's CPU execution provider.
     Cpu,
-    /// The best one this build and machine offer; this build offers the CPU.
+    /// NVIDIA CUDA (feature `cuda`, and an ONNX Runtime built with it: the `onnxruntime-gpu`
+    /// wheel and the CUDA libraries).
+    Cuda,
+    /// NVIDIA TensorRT (feature `tensorrt`), with CUDA and the CPU behind it.
+    TensorRt,
+    /// The best this build and this ONNX Runtime offer (TensorRT, CUDA, CPU, in that order).
     Auto,
+}
+
+impl Provider {
+    /// `cpu`, `cuda`, `tensorrt` or `auto`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Provider::Cpu => "cpu",
+            Provider::Cuda => "cuda",
+            Provider::TensorRt => "tensorrt",
+            Provider::Auto => "auto",
+        }
+    }
 }
 
 impl std::str::FromStr for Provider {
@@ -27,11 +44,13 @@ impl std::str::FromStr for Provider {
         match s {
             "cpu" => Ok(Provider::Cpu),
             "auto" => Ok(Provider::Auto),
+            "cuda" if cfg!(feature = "cuda") => Ok(Provider::Cuda),
+            "tensorrt" if cfg!(feature = "tensorrt") => Ok(Provider::TensorRt),
             "cuda" | "tensorrt" => Err(Error::Provider(format!(
-                "{s}: this build has no GPU execution providers (ort's cuda / tensorrt features are not compiled in); use cpu or auto"
+                "{s}: this build has no {s} support (build with the `{s}` feature); use cpu or auto"
             ))),
             _ => Err(Error::Provider(format!(
-                "{s}: unknown execution provider (cpu, auto)"
+                "{s}: unknown execution provider (cpu, cuda, tensorrt, auto)"
             ))),
         }
     }
@@ -45,6 +64,13 @@ pub struct SegmenterOptions {
     pub provider: Provider,
     /// ONNX Runtime's intra-op threads (default: 0, ONNX Runtime's choice: all cores).
     pub intra_threads: usize,
+    /// The GPU to use (default 0).
+    pub device_id: i32,
+    /// Make it an error, instead of a warning and the CPU, when the GPU provider asked for
+    /// cannot be used (default: false).
+    pub require_gpu: bool,
+    /// Where TensorRT keeps its built engines between runs (default: none, rebuilt each time).
+    pub tensorrt_cache: Option<std::path::PathBuf>,
 }
 
 impl Default for SegmenterOptions {
@@ -52,6 +78,9 @@ impl Default for SegmenterOptions {
         Self {
             provider: Provider::Auto,
             intra_threads: 0,
+            device_id: 0,
+            require_gpu: false,
+            tensorrt_cache: None,
         }
     }
 }
@@ -68,6 +97,126 @@ impl SegmenterOptions {
         self.intra_threads = threads;
         self
     }
+
+    /// Sets the GPU to use.
+    pub fn with_device_id(mut self, device_id: i32) -> Self {
+        self.device_id = device_id;
+        self
+    }
+
+    /// Makes a fallback from a GPU provider to the CPU an error.
+    pub fn with_require_gpu(mut self, require: bool) -> Self {
+        self.require_gpu = require;
+        self
+    }
+
+    /// Sets TensorRT's engine cache folder.
+    pub fn with_tensorrt_cache(mut self, dir: impl Into<std::path::PathBuf>) -> Self {
+        self.tensorrt_cache = Some(dir.into());
+        self
+    }
+}
+
+type Builder = ort::session::builder::SessionBuilder;
+
+/// What registering a GPU provider came to; each gives the builder back.
+#[cfg_attr(
+    not(any(feature = "cuda", feature = "tensorrt")),
+    allow(dead_code) // without a GPU feature nothing registers
+)]
+enum Registered {
+    /// The provider is set up.
+    Yes(Builder),
+    /// This build or this ONNX Runtime lacks it.
+    Missing(Builder),
+    /// ONNX Runtime refused it (e.g. CUDA libraries missing), for this reason.
+    Failed(String, Builder),
+}
+
+/// Registers the GPU provider `p` (Cuda or TensorRt) on `builder`.
+#[allow(unused_variables, unused_mut)]
+fn register_gpu(p: Provider, options: &SegmenterOptions, builder: Builder) -> Registered {
+    #[cfg(any(feature = "cuda", feature = "tensorrt"))]
+    use ort::ep::ExecutionProvider;
+    match p {
+        #[cfg(feature = "cuda")]
+        Provider::Cuda => {
+            if !ort::ep::CUDA::is_available().unwrap_or(false) {
+                return Registered::Missing(builder);
+            }
+            let ep = ort::ep::CUDA::default()
+                .with_device_id(options.device_id)
+                .build()
+                .error_on_failure();
+            match builder.with_execution_providers([ep]) {
+                Ok(b) => Registered::Yes(b),
+                Err(e) => Registered::Failed(e.to_string(), e.recover()),
+            }
+        }
+        #[cfg(feature = "tensorrt")]
+        Provider::TensorRt => {
+            if !ort::ep::TensorRT::is_available().unwrap_or(false) {
+                return Registered::Missing(builder);
+            }
+            let mut trt = ort::ep::TensorRT::default().with_device_id(options.device_id);
+            if let Some(dir) = &options.tensorrt_cache {
+                trt = trt
+                    .with_engine_cache(true)
+                    .with_engine_cache_path(dir.display().to_string());
+            }
+            match builder.with_execution_providers([trt.build().error_on_failure()]) {
+                Ok(b) => Registered::Yes(b),
+                Err(e) => Registered::Failed(e.to_string(), e.recover()),
+            }
+        }
+        _ => Registered::Missing(builder),
+    }
+}
+
+/// Sets up the provider asked for: a GPU one where this build and ONNX Runtime have it, else
+/// the CPU with a warning on stderr (an error with `require_gpu`). Returns the provider in use.
+fn choose_provider(
+    options: &SegmenterOptions,
+    mut builder: Builder,
+    library: &Path,
+) -> Result<(Builder, Provider), Error> {
+    let wanted: &[Provider] = match options.provider {
+        Provider::Cpu => &[],
+        Provider::Cuda => &[Provider::Cuda],
+        Provider::TensorRt => &[Provider::TensorRt],
+        Provider::Auto => &[Provider::TensorRt, Provider::Cuda],
+    };
+    let mut why = Vec::new();
+    for &p in wanted {
+        let compiled = (p == Provider::Cuda && cfg!(feature = "cuda"))
+            || (p == Provider::TensorRt && cfg!(feature = "tensorrt"));
+        if !compiled {
+            continue;
+        }
+        match register_gpu(p, options, builder) {
+            Registered::Yes(b) => return Ok((b, p)),
+            Registered::Missing(b) => {
+                why.push(format!(
+                    "{}: not in the ONNX Runtime at {} (the CPU-only onnxruntime wheel has no GPU providers; use onnxruntime-gpu through ORT_DYLIB_PATH)",
+                    p.name(),
+                    library.display()
+                ));
+                builder = b;
+            }
+            Registered::Failed(e, b) => {
+                why.push(format!("{}: {e}", p.name()));
+                builder = b;
+            }
+        }
+    }
+    if options.provider != Provider::Cpu && !why.is_empty() {
+        let msg = why.join("; ");
+        if options.require_gpu {
+            return Err(Error::Provider(format!("{msg} (require_gpu is set)")));
+        }
+        eprintln!("gridinfer: warning: {msg}; running on the CPU");
+    }
+    Ok((builder, Provider::Cpu))
 }
 
 /// Runs a contract-v1 model on one scan's layers at a time. The input and output tensors are
@@ -126,7 +275,8 @@ impl Segmenter {
             return Err(Error::Model(format!("{}: no such file", path.display())));
         }
         let rt = runtime()?;
-        let mut builder = Session::builder(&rt.env)?;
+        let (mut builder, provider) =
+            choose_provider(&options, Session::builder(&rt.env)?, &rt.library)?;
         if options.intra_threads > 0 {
             builder = builder
                 .with_intra_threads(options.intra_threads)
@@ -175,9 +325,7 @@ impl Segmenter {
             argmax_scratch: vec![0.0; 2 * CELLS],
             counts,
             options: options_run,
-            provider: match options.provider {
-                Provider::Auto | Provider::Cpu => Provider::Cpu,
-            },
+            provider,
         })
     }
 
