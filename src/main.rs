@@ -810,7 +810,6 @@ fn bench_pipeline(
     // The argmax is timed on a copy of the logits (taken once), the run without that copy.
     mapper.compute(&points)?;
     seg.logits(&mapper.layers(), &mut logits).map_err(err)?;
-    let mut scratch = vec![0f32; 2 * gridcore::CELLS];
     let mut stages: [Vec<f64>; 4] = Default::default();
     for rep in 0..=reps.max(1) {
         let (r, layers_ms) = time_ms(|| mapper.compute(&points));
@@ -818,7 +817,7 @@ fn bench_pipeline(
         let (_, norm_ms) = time_ms(|| seg.prepare(&mapper.layers()));
         let (r, run_ms) = time_ms(|| seg.run_prepared(|_| ()));
         r.map_err(err)?;
-        let (_, argmax_ms) = time_ms(|| gridinfer::argmax_into(&logits, &mut grid, &mut scratch));
+        let (_, argmax_ms) = time_ms(|| gridinfer::argmax(&logits, &mut grid));
         if rep > 0 {
             for (s, v) in stages
                 .iter_mut()

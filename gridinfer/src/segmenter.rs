@@ -226,8 +226,6 @@ pub struct Segmenter {
     contract: Contract,
     /// The normalised input, `[1, C, 501, 1001]`, rewritten per scan.
     input: Vec<f32>,
-    /// Scratch of the argmax (see [`argmax_into`]).
-    argmax_scratch: Vec<f32>,
     /// Per channel: for a `log1p` channel (observability, a count of rays) the normalised value
     /// of every whole count below [`COUNT_TABLE`], computed once by the same `apply` (the
     /// logarithm is most of the normalisation's cost); empty for the other channels.
@@ -235,6 +233,35 @@ pub struct Segmenter {
     /// Run options holding the preallocated `logits` output, `[1, 12, 501, 1001]`.
     options: RunOptions<ort::session::HasSelectedOutputs>,
     provider: Provider,
+}
+
+/// One input channel while it is normalised: its raw layer, its normalisation and, for a
+/// `log1p` channel, the looked-up values of whole counts.
+struct Channel<'a> {
+    src: &'a [f32],
+    norm: &'a crate::Normalisation,
+    table: &'a [f32],
+}
+
+impl Channel<'_> {
+    /// Normalises the channel into `dst` (`CELLS` values).
+    fn normalise(&self, dst: &mut [f32]) {
+        let src = self.src;
+        if self.table.is_empty() {
+            for (d, &v) in dst.iter_mut().zip(src) {
+                *d = self.norm.apply(v);
+            }
+            return;
+        }
+        for (d, &v) in dst.iter_mut().zip(src) {
+            // A whole count below the table's end: the value `apply` gave it, looked up.
+            let n = v as usize;
+            *d = match self.table.get(n) {
+                Some(&t) if n as f32 == v => t,
+                _ => self.norm.apply(v),
+            };
+        }
+    }
 }
 
 /// One run of `session` on `input` (`[1, channels, 501, 1001]`) with the preallocated output
@@ -322,7 +349,6 @@ impl Segmenter {
             session,
             contract,
             input: vec![0.0; c * CELLS],
-            argmax_scratch: vec![0.0; 2 * CELLS],
             counts,
             options: options_run,
             provider,
@@ -349,21 +375,12 @@ impl Segmenter {
             .zip(&self.counts)
             .zip(self.input.chunks_exact_mut(CELLS))
         {
-            let src = layers.layer(layer);
-            if table.is_empty() {
-                for (d, &v) in dst.iter_mut().zip(src) {
-                    *d = norm.apply(v);
-                }
-                continue;
-            }
-            for (d, &v) in dst.iter_mut().zip(src) {
-                // A whole count below the table's end: the value `apply` gave it, looked up.
-                let n = v as usize;
-                *d = match table.get(n) {
-                    Some(&t) if n as f32 == v => t,
-                    _ => norm.apply(v),
-                };
-            }
+            let channel = Channel {
+                src: layers.layer(layer),
+                norm,
+                table,
+            };
+            channel.normalise(dst);
         }
     }
 
@@ -400,62 +417,59 @@ impl Segmenter {
             )));
         };
         self.prepare(layers);
-        let scratch = &mut self.argmax_scratch;
         run_session(
             &mut self.session,
             &self.options,
             &self.input,
             self.contract.inputs.len(),
-            |logits| argmax_into(logits, out, scratch),
+            |logits| argmax(logits, out),
         )
     }
 }
 
-/// Per cell, the class with the largest of its 12 logits (`logits` is `[12, 501, 1001]`), ties
-/// to the lower class id; a NaN logit wins over numbers, the first NaN over later ones (as
-/// NumPy's `argmax`, which the training package uses). Writes `CELLS` values into `out`;
-/// `scratch` (`2 * CELLS` values: the best logit and its class so far, both as f32 so that the
-/// loops over whole planes vectorise) is overwritten.
-pub fn argmax_into(logits: &[f32], out: &mut [u8], scratch: &mut [f32]) {
-    let Some(scratch) = scratch.get_mut(..2 * CELLS) else {
-        return;
-    };
-    let (best, class) = scratch.split_at_mut(CELLS);
-    let (Some(out), Some(first)) = (out.get_mut(..CELLS), logits.get(..CELLS)) else {
-        return;
-    };
-    if logits.len() < CLASSES * CELLS {
-        return;
-    }
-    best.copy_from_slice(first);
-    class.fill(0.0);
-    // In blocks of cells small enough for the best / class scratch to stay in L1 while the 11
-    // other planes stream past: one pass over the logits, not eleven over the scratch.
-    const BLOCK: usize = 2048;
-    for start in (0..CELLS).step_by(BLOCK) {
-        let end = (start + BLOCK).min(CELLS);
-        let (b_blk, c_blk) = (&mut best[start..end], &mut class[start..end]);
+/// Cells per block of the argmax: its running best logit and class (16 KB) stay in L1 while the
+/// 12 planes stream past, one pass over the logits.
+const ARGMAX_BLOCK: usize = 2048;
+
+/// The argmax of every cell into `out` (`CELLS` values), block by block.
+fn argmax_cells(logits: &[f32], out: &mut [u8]) {
+    let mut best = [0f32; ARGMAX_BLOCK];
+    let mut class = [0f32; ARGMAX_BLOCK];
+    for (i, o_blk) in out.chunks_mut(ARGMAX_BLOCK).enumerate() {
+        let s = i * ARGMAX_BLOCK;
+        let n = o_blk.len();
+        let (best, class) = (&mut best[..n], &mut class[..n]);
+        best.copy_from_slice(&logits[s..s + n]);
+        class.fill(0.0);
         for k in 1..CLASSES {
-            let plane = &logits[k * CELLS + start..k * CELLS + end];
+            let plane = &logits[k * CELLS + s..k * CELLS + s + n];
             let kf = k as f32;
-            for ((b, c), &v) in b_blk.iter_mut().zip(c_blk.iter_mut()).zip(plane) {
+            for ((b, c), &v) in best.iter_mut().zip(class.iter_mut()).zip(plane) {
                 // Greater, or the first NaN after numbers; a NaN already held stays.
                 let take = (v > *b) | (v.is_nan() & !b.is_nan());
                 *b = if take { v } else { *b };
                 *c = if take { kf } else { *c };
             }
         }
-    }
-    for (o, &c) in out.iter_mut().zip(class.iter()) {
-        *o = c as u8;
+        for (o, &c) in o_blk.iter_mut().zip(class.iter()) {
+            *o = c as u8;
+        }
     }
 }
 
-/// [`argmax_into`] with scratch of its own (allocates `2 * CELLS` f32: use `argmax_into` per
-/// scan).
+/// Per cell, the class with the largest of its 12 logits (`logits` is `[12, 501, 1001]`), ties
+/// to the lower class id; a NaN logit wins over numbers, the first NaN over later ones (as
+/// NumPy's `argmax`, which the training package uses). Writes `CELLS` values into `out`;
+/// allocates nothing. (Split over two threads it was slower on the 2-vCPU development VM:
+/// the loop is bound by memory, not by arithmetic.)
 pub fn argmax(logits: &[f32], out: &mut [u8]) {
-    let mut scratch = vec![0f32; 2 * CELLS];
-    argmax_into(logits, out, &mut scratch);
+    let Some(out) = out.get_mut(..CELLS) else {
+        return;
+    };
+    if logits.len() < CLASSES * CELLS {
+        return;
+    }
+    argmax_cells(logits, out);
 }
 
 #[cfg(test)]
