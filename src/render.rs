@@ -110,6 +110,20 @@ impl Canvas {
         }
     }
 
+    /// Paints a class grid (`ROWS x COLS` class ids; missing cells unlabeled) with its top-left
+    /// corner at `(0, y0)`.
+    fn paint_classes(&mut self, y0: usize, classes: &[u8]) {
+        for row in 0..ROWS {
+            for col in 0..COLS {
+                let k = classes
+                    .get(row * COLS + col)
+                    .copied()
+                    .unwrap_or(gridcore::UNLABELED);
+                self.set(col, y0 + row, class_colour(k));
+            }
+        }
+    }
+
     /// Draws `text` with the 8 x 8 bitmap font, top-left at `(x, y)`.
     fn text(&mut self, x: usize, y: usize, text: &str, c: [u8; 3]) {
         for (n, ch) in text.chars().enumerate() {
@@ -362,15 +376,7 @@ pub fn write_semantic_png(
 ) -> Result<()> {
     let extra = if beside.is_some() { COLS + 8 } else { 0 };
     let mut c = Canvas::new(COLS + extra + PANEL_W, ROWS + TITLE_H, [0, 0, 0]);
-    for row in 0..ROWS {
-        for col in 0..COLS {
-            let k = classes
-                .get(row * COLS + col)
-                .copied()
-                .unwrap_or(gridcore::UNLABELED);
-            c.set(col, row + TITLE_H, class_colour(k));
-        }
-    }
+    c.paint_classes(TITLE_H, classes);
     c.text(8, 10, title, WHITE);
     if let Some((layer, plane, offset)) = beside {
         let scale = Scale::for_layer(layer, plane, offset);
@@ -430,15 +436,7 @@ pub fn write_semantic_panels(path: &Path, panels: &[(&str, &[u8])], title: &str)
     for (p, (caption, classes)) in panels.iter().enumerate() {
         let y0 = TITLE_H + p * panel_h;
         c.text(8, y0 + 10, caption, WHITE);
-        for row in 0..ROWS {
-            for col in 0..COLS {
-                let k = classes
-                    .get(row * COLS + col)
-                    .copied()
-                    .unwrap_or(gridcore::UNLABELED);
-                c.set(col, y0 + TITLE_H + row, class_colour(k));
-            }
-        }
+        c.paint_classes(y0 + TITLE_H, classes);
     }
     draw_legend(&mut c, COLS + 10);
     c.save_png(path)

@@ -6,8 +6,12 @@
 //! test prints a notice naming the setup command, and under `CI=true` it fails instead.
 #![cfg(feature = "infer")]
 
+#[path = "common/process.rs"]
+mod process;
+
 use gridcore::{GridLayers, CELLS, CLASSES};
 use gridinfer::{Error, Segmenter, SegmenterOptions};
+use process::run;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -18,19 +22,6 @@ fn root() -> PathBuf {
 
 fn fixture_model() -> PathBuf {
     root().join("models/fixture-m3l-ido.onnx")
-}
-
-fn run(cmd: &mut Command, what: &str) -> String {
-    let out = cmd
-        .output()
-        .unwrap_or_else(|e| panic!("{what}: cannot start: {e}"));
-    let text = format!(
-        "{}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    assert!(out.status.success(), "{what} failed:\n{text}");
-    text
 }
 
 fn training_env() -> bool {

@@ -409,9 +409,7 @@ pub unsafe extern "C" fn gridcore_mapper_new_polar(
     ffi_boundary!({
         non_null!(table, out);
         let lut = live!(TABLES, table);
-        if !height_offset_m.is_finite() {
-            return gridcore_status::InvalidArgument;
-        }
+        // A non-finite offset is refused by gridcore (InvalidConfig -> InvalidArgument).
         new_mapper(height_offset_m, Some(lut), out)
     })
 }
