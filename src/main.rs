@@ -178,6 +178,15 @@ enum Cmd {
         out: PathBuf,
         #[command(flatten)]
         gpu: ProviderArgs,
+        /// Scans per run of the model (1-64). A GPU may gain from larger batches; on the CPU they
+        /// were not faster in our measurements.
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=64))]
+        batch: u64,
+        /// Also write each scan's per-class probabilities (softmax of the logits) into this
+        /// folder: (12, 501, 1001) float32 .npy, class after class, same relative names (24 MB
+        /// per scan).
+        #[arg(long, value_name = "DIR")]
+        probabilities: Option<PathBuf>,
     },
     /// The whole chain on a SemanticKITTI root: layers and ground truth (as `semgrid dataset`,
     /// dense where poses exist), a model's prediction of every scan, one PNG per scan of the
@@ -313,6 +322,10 @@ struct ProviderArgs {
     /// ONNX Runtime intra-op threads (0: all cores).
     #[arg(long, default_value_t = 0)]
     threads: usize,
+    /// Where TensorRT keeps the engines it builds, so that later runs start fast (tensorrt
+    /// provider only).
+    #[arg(long, value_name = "DIR")]
+    tensorrt_cache: Option<PathBuf>,
 }
 
 #[derive(Args, Clone, Copy)]
@@ -397,7 +410,15 @@ fn run(cli: Cli) -> Result<()> {
             layers,
             out,
             gpu,
-        } => predict(&model, &layers, &out, &gpu),
+            batch,
+            probabilities,
+        } => {
+            let options = semgrid::predict::PredictOptions {
+                batch: batch as usize,
+                probabilities,
+            };
+            predict(&model, &layers, &out, &gpu, &options)
+        }
         #[cfg(feature = "infer")]
         Cmd::Run {
             model,
@@ -497,9 +518,16 @@ fn run(cli: Cli) -> Result<()> {
 
 /// `semgrid predict`.
 #[cfg(feature = "infer")]
-fn predict(model: &Path, layers: &Path, out: &Path, gpu: &ProviderArgs) -> Result<()> {
+fn predict(
+    model: &Path,
+    layers: &Path,
+    out: &Path,
+    gpu: &ProviderArgs,
+    predict: &semgrid::predict::PredictOptions,
+) -> Result<()> {
     let options = segmenter_options(gpu)?;
-    let s = semgrid::predict::predict_dir(model, layers, out, options, &|n| bar(n, "grids"))?;
+    let s =
+        semgrid::predict::predict_dir(model, layers, out, options, predict, &|n| bar(n, "grids"))?;
     println!(
         "predicted {} grids in {:.1} s, {} already done; output in {}",
         s.predicted,
@@ -514,11 +542,15 @@ fn predict(model: &Path, layers: &Path, out: &Path, gpu: &ProviderArgs) -> Resul
 #[cfg(feature = "infer")]
 fn segmenter_options(gpu: &ProviderArgs) -> Result<gridinfer::SegmenterOptions> {
     let provider: gridinfer::Provider = gpu.provider.parse().map_err(|e| anyhow::anyhow!("{e}"))?;
-    Ok(gridinfer::SegmenterOptions::default()
+    let options = gridinfer::SegmenterOptions::default()
         .with_provider(provider)
         .with_intra_threads(gpu.threads)
         .with_device_id(gpu.device)
-        .with_require_gpu(gpu.require_gpu))
+        .with_require_gpu(gpu.require_gpu);
+    Ok(match &gpu.tensorrt_cache {
+        Some(dir) => options.with_tensorrt_cache(dir),
+        None => options,
+    })
 }
 
 /// `semgrid run`, and the end of `semgrid demo`.
@@ -814,7 +846,8 @@ fn bench_pipeline(
     for rep in 0..=reps.max(1) {
         let (r, layers_ms) = time_ms(|| mapper.compute(&points));
         r?;
-        let (_, norm_ms) = time_ms(|| seg.prepare(&mapper.layers()));
+        let (r, norm_ms) = time_ms(|| seg.prepare(&mapper.layers()));
+        r.map_err(err)?;
         let (r, run_ms) = time_ms(|| seg.run_prepared(|_| ()));
         r.map_err(err)?;
         let (_, argmax_ms) = time_ms(|| gridinfer::argmax(&logits, &mut grid));

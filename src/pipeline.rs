@@ -5,7 +5,7 @@
 use crate::dataset::DatasetOptions;
 use crate::io::read_grid_u8;
 use crate::kitti::Sequence;
-use crate::predict::predict_dir;
+use crate::predict::{predict_dir, PredictOptions};
 use anyhow::Result;
 use gridcore::ConfusionMatrix;
 use gridinfer::SegmenterOptions;
@@ -59,9 +59,14 @@ pub fn run(
     for seq in &seqs {
         let dir = dataset.out.join("sequences").join(&seq.name);
         let pred = pred_root.join("sequences").join(&seq.name);
-        predict_dir(model, &dir.join("layers"), &pred, options.clone(), &|n| {
-            progress(n, "grids")
-        })?;
+        predict_dir(
+            model,
+            &dir.join("layers"),
+            &pred,
+            options.clone(),
+            &PredictOptions::default(),
+            &|n| progress(n, "grids"),
+        )?;
         for (slot, gt, observed) in [
             (&mut summary.sparse, dir.join("sparse_gt"), None),
             (

@@ -183,6 +183,62 @@ fn predict_resumes_and_names_outputs_like_its_inputs() {
 }
 
 #[test]
+fn batched_predict_with_probabilities_equals_one_scan_at_a_time() {
+    let t = tempfile::tempdir().unwrap();
+    let layers = layers_dir(t.path());
+    let semgrid = env!("CARGO_BIN_EXE_semgrid");
+    let predict = |out: &Path, extra: &[&str]| {
+        run(
+            Command::new(semgrid)
+                .arg("predict")
+                .arg(root().join("models/demo-m3l-ido.onnx"))
+                .arg(&layers)
+                .arg("-o")
+                .arg(out)
+                .args(["--provider", "cpu", "--threads", "2"])
+                .args(extra),
+            "predict",
+        )
+    };
+    let (one, two, probs) = (
+        t.path().join("one"),
+        t.path().join("two"),
+        t.path().join("p"),
+    );
+    predict(&one, &[]);
+    let p = probs.to_str().unwrap();
+    predict(&two, &["--batch", "2", "--probabilities", p]);
+    for k in 0..2 {
+        let name = format!("{k:06}.npy");
+        let (_, a) = read_npy::<u8>(&one.join(&name));
+        let (_, b) = read_npy::<u8>(&two.join(&name));
+        let same = a.iter().zip(&b).filter(|(x, y)| x == y).count();
+        assert!(
+            same as f64 >= 0.9999 * CELLS as f64,
+            "scan {k}: batched and single runs agree in {same} of {CELLS} cells"
+        );
+        let (shape, p) = read_npy::<f32>(&probs.join(&name));
+        assert_eq!(shape, [12, 501, 1001]);
+        let mut agree = 0;
+        for cell in 0..CELLS {
+            let col: Vec<f32> = (0..CLASSES).map(|c| p[c * CELLS + cell]).collect();
+            let sum: f32 = col.iter().sum();
+            assert!((sum - 1.0).abs() < 1e-5, "scan {k} cell {cell}: sum {sum}");
+            let best = (0..CLASSES).fold(0, |b, c| if col[c] > col[b] { c } else { b });
+            agree += usize::from(best == usize::from(b[cell]));
+        }
+        // The argmax of the probabilities is the class, but where two logits are within an
+        // f32 rounding of each other after the softmax.
+        assert!(agree as f64 >= 0.9999 * CELLS as f64, "scan {k}: {agree}");
+    }
+    // Resuming with --probabilities redoes the scans whose probabilities are missing.
+    std::fs::remove_file(probs.join("000001.npy")).unwrap();
+    let again = predict(&two, &["--probabilities", p]);
+    assert!(again.contains("predicted 1 grids"), "{again}");
+    assert!(probs.join("000001.npy").exists());
+}
+
+#[test]
 fn a_missing_or_foreign_onnx_runtime_is_an_error_naming_it() {
     let t = tempfile::tempdir().unwrap();
     let layers = t.path().join("layers");

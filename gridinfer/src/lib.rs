@@ -23,7 +23,7 @@ pub mod runtime;
 mod segmenter;
 
 pub use contract::{Contract, Normalisation};
-pub use segmenter::{argmax, Provider, Segmenter, SegmenterOptions};
+pub use segmenter::{argmax, softmax, Provider, Segmenter, SegmenterOptions};
 
 /// What went wrong.
 #[derive(Debug, thiserror::Error)]

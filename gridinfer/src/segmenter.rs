@@ -219,18 +219,21 @@ fn choose_provider(
     Ok((builder, Provider::Cpu))
 }
 
-/// Runs a contract-v1 model on one scan's layers at a time. The input and output tensors are
-/// made once and reused, so a scan allocates no buffer of grid size.
+/// Runs a contract-v1 model on one scan's layers, or a batch of scans, at a time. The input
+/// and output tensors are made once per batch size and reused, so after the first call of a
+/// batch size a call allocates no buffer of grid size.
 pub struct Segmenter {
     session: Session,
     contract: Contract,
-    /// The normalised input, `[1, C, 501, 1001]`, rewritten per scan.
+    /// The normalised input, `[batch, C, 501, 1001]`, rewritten per call.
     input: Vec<f32>,
     /// Per channel: for a `log1p` channel (observability, a count of rays) the normalised value
     /// of every whole count below [`COUNT_TABLE`], computed once by the same `apply` (the
     /// logarithm is most of the normalisation's cost); empty for the other channels.
     counts: Vec<Vec<f32>>,
-    /// Run options holding the preallocated `logits` output, `[1, 12, 501, 1001]`.
+    /// The batch size `input` and `options` are made for.
+    batch: usize,
+    /// Run options holding the preallocated `logits` output, `[batch, 12, 501, 1001]`.
     options: RunOptions<ort::session::HasSelectedOutputs>,
     provider: Provider,
 }
@@ -264,22 +267,33 @@ impl Channel<'_> {
     }
 }
 
-/// One run of `session` on `input` (`[1, channels, 501, 1001]`) with the preallocated output
-/// of `options`; `f` gets the logits.
+/// Run options whose preallocated `logits` output holds `batch` scans.
+fn run_options(batch: usize) -> Result<RunOptions<ort::session::HasSelectedOutputs>, Error> {
+    let logits = Tensor::<f32>::new(
+        &ort::memory::Allocator::default(),
+        [batch, CLASSES, gridcore::ROWS, gridcore::COLS],
+    )?;
+    Ok(RunOptions::new()?
+        .with_outputs(ort::session::OutputSelector::default().preallocate("logits", logits)))
+}
+
+/// One run of `session` on `input` (`[batch, channels, 501, 1001]`) with the preallocated
+/// output of `options`; `f` gets the logits, `[batch, 12, 501, 1001]`.
 fn run_session<R>(
     session: &mut Session,
     options: &RunOptions<ort::session::HasSelectedOutputs>,
     input: &[f32],
-    channels: usize,
+    shape: [usize; 2],
     f: impl FnOnce(&[f32]) -> R,
 ) -> Result<R, Error> {
+    let [batch, channels] = shape;
     let input =
-        TensorRef::from_array_view(([1usize, channels, gridcore::ROWS, gridcore::COLS], input))?;
+        TensorRef::from_array_view(([batch, channels, gridcore::ROWS, gridcore::COLS], input))?;
     let outputs = session.run_with_options(ort::inputs!["grid" => input], options)?;
     let (_, logits) = outputs["logits"].try_extract_tensor::<f32>()?;
-    if logits.len() != CLASSES * CELLS {
+    if logits.len() != batch * CLASSES * CELLS {
         return Err(Error::Model(format!(
-            "the model returned {} logits, not 12 x 501 x 1001",
+            "the model returned {} logits for {batch} scans, not {batch} x 12 x 501 x 1001",
             logits.len()
         )));
     }
@@ -339,18 +353,13 @@ impl Segmenter {
                 }
             })
             .collect();
-        let logits = Tensor::<f32>::new(
-            &ort::memory::Allocator::default(),
-            [1usize, CLASSES, gridcore::ROWS, gridcore::COLS],
-        )?;
-        let options_run = RunOptions::new()?
-            .with_outputs(ort::session::OutputSelector::default().preallocate("logits", logits));
         Ok(Self {
             session,
             contract,
             input: vec![0.0; c * CELLS],
             counts,
-            options: options_run,
+            batch: 1,
+            options: run_options(1)?,
             provider,
         })
     }
@@ -365,65 +374,166 @@ impl Segmenter {
         self.provider
     }
 
-    /// Normalises the contract's channels of `layers` into the reused input buffer.
-    pub fn prepare(&mut self, layers: &GridLayers<'_>) {
-        for (((&layer, norm), table), dst) in self
-            .contract
-            .inputs
-            .iter()
-            .zip(&self.contract.normalisation)
-            .zip(&self.counts)
-            .zip(self.input.chunks_exact_mut(CELLS))
-        {
-            let channel = Channel {
-                src: layers.layer(layer),
-                norm,
-                table,
-            };
-            channel.normalise(dst);
+    /// Makes the input and output tensors hold `batch` scans (allocates only when the batch
+    /// size changes).
+    fn set_batch(&mut self, batch: usize) -> Result<(), Error> {
+        if batch != self.batch {
+            self.options = run_options(batch)?;
+            self.input
+                .resize(batch * self.contract.inputs.len() * CELLS, 0.0);
+            self.batch = batch;
         }
+        Ok(())
     }
 
-    /// Runs the model on the prepared input; `f` gets the logits, `[12, 501, 1001]`.
+    /// Normalises the contract's channels of each scan of `batch` into the reused input
+    /// buffer, scan after scan.
+    fn prepare_batch(&mut self, batch: &[GridLayers<'_>]) -> Result<(), Error> {
+        self.set_batch(batch.len())?;
+        let c = self.contract.inputs.len();
+        for (layers, scan) in batch.iter().zip(self.input.chunks_exact_mut(c * CELLS)) {
+            for (((&layer, norm), table), dst) in self
+                .contract
+                .inputs
+                .iter()
+                .zip(&self.contract.normalisation)
+                .zip(&self.counts)
+                .zip(scan.chunks_exact_mut(CELLS))
+            {
+                let channel = Channel {
+                    src: layers.layer(layer),
+                    norm,
+                    table,
+                };
+                channel.normalise(dst);
+            }
+        }
+        Ok(())
+    }
+
+    /// Normalises the contract's channels of `layers` into the reused input buffer (one scan).
+    pub fn prepare(&mut self, layers: &GridLayers<'_>) -> Result<(), Error> {
+        self.prepare_batch(std::slice::from_ref(layers))
+    }
+
+    /// Runs the model on the prepared input; `f` gets the logits, `[batch, 12, 501, 1001]`.
     pub fn run_prepared<R>(&mut self, f: impl FnOnce(&[f32]) -> R) -> Result<R, Error> {
         run_session(
             &mut self.session,
             &self.options,
             &self.input,
-            self.contract.inputs.len(),
+            [self.batch, self.contract.inputs.len()],
             f,
         )
     }
 
     /// The logits of one scan, `[12, 501, 1001]` row-major, into `out` (`12 * CELLS` values).
     pub fn logits(&mut self, layers: &GridLayers<'_>, out: &mut [f32]) -> Result<(), Error> {
-        if out.len() < CLASSES * CELLS {
+        let Some(out) = out.get_mut(..CLASSES * CELLS) else {
             return Err(Error::Buffer(format!(
                 "logits buffer of {} values; 12 x 501 x 1001 are needed",
                 out.len()
             )));
-        }
-        self.prepare(layers);
-        self.run_prepared(|l| out[..l.len()].copy_from_slice(l))
+        };
+        self.prepare(layers)?;
+        self.run_prepared(|l| out.copy_from_slice(l))
     }
 
     /// The predicted class of every cell of one scan into `out` (`CELLS` values): the argmax of
     /// the 12 logits, ties to the lower class id.
     pub fn segment(&mut self, layers: &GridLayers<'_>, out: &mut [u8]) -> Result<(), Error> {
-        let Some(out) = out.get_mut(..CELLS) else {
+        self.segment_batch(std::slice::from_ref(layers), out, None)
+    }
+
+    /// The predicted classes of a batch of scans in one run of the model: scan `i`'s grid into
+    /// `classes[i * CELLS..][..CELLS]`, and with `probabilities` its 12 per-class probabilities
+    /// (the softmax of the logits; planes of `CELLS` values, class after class) into
+    /// `probabilities[i * 12 * CELLS..][..12 * CELLS]`. An empty batch does nothing.
+    pub fn segment_batch(
+        &mut self,
+        batch: &[GridLayers<'_>],
+        classes: &mut [u8],
+        probabilities: Option<&mut [f32]>,
+    ) -> Result<(), Error> {
+        let n = batch.len();
+        if n == 0 {
+            return Ok(());
+        }
+        let Some(classes) = classes.get_mut(..n * CELLS) else {
             return Err(Error::Buffer(format!(
-                "class grid of {} cells; 501 x 1001 are needed",
-                out.len()
+                "class grid buffer of {} cells; {n} x 501 x 1001 are needed",
+                classes.len()
             )));
         };
-        self.prepare(layers);
-        run_session(
-            &mut self.session,
-            &self.options,
-            &self.input,
-            self.contract.inputs.len(),
-            |logits| argmax(logits, out),
-        )
+        let probabilities = match probabilities {
+            None => None,
+            Some(p) => match p.get_mut(..n * CLASSES * CELLS) {
+                Some(p) => Some(p),
+                None => {
+                    return Err(Error::Buffer(format!(
+                        "probability buffer of {} values; {n} x 12 x 501 x 1001 are needed",
+                        p.len()
+                    )))
+                }
+            },
+        };
+        self.prepare_batch(batch)?;
+        self.run_prepared(|logits| {
+            let scans = logits
+                .chunks_exact(CLASSES * CELLS)
+                .zip(classes.chunks_exact_mut(CELLS));
+            match probabilities {
+                None => scans.for_each(|(l, c)| argmax_cells(l, c)),
+                Some(p) => {
+                    scans
+                        .zip(p.chunks_exact_mut(CLASSES * CELLS))
+                        .for_each(|((l, c), p)| {
+                            argmax_cells(l, c);
+                            softmax(l, p);
+                        })
+                }
+            }
+        })
+    }
+}
+
+/// Per cell, the softmax of its 12 logits (`logits` is `[12, CELLS]`) into `out` (`[12,
+/// CELLS]`): `exp(l_k - max) / sum_j exp(l_j - max)`, in f32, block by block. A cell with a
+/// NaN or infinite logit gets NaN probabilities. Allocates nothing.
+pub fn softmax(logits: &[f32], out: &mut [f32]) {
+    if logits.len() < CLASSES * CELLS || out.len() < CLASSES * CELLS {
+        return;
+    }
+    let mut max = [0f32; ARGMAX_BLOCK];
+    let mut sum = [0f32; ARGMAX_BLOCK];
+    for s in (0..CELLS).step_by(ARGMAX_BLOCK) {
+        let n = ARGMAX_BLOCK.min(CELLS - s);
+        let (max, sum) = (&mut max[..n], &mut sum[..n]);
+        max.copy_from_slice(&logits[s..s + n]);
+        for k in 1..CLASSES {
+            for (m, &v) in max.iter_mut().zip(&logits[k * CELLS + s..][..n]) {
+                // A NaN anywhere makes the maximum NaN, and with it every probability.
+                *m = if v > *m || v.is_nan() { v } else { *m };
+            }
+        }
+        sum.fill(0.0);
+        for k in 0..CLASSES {
+            let dst = &mut out[k * CELLS + s..][..n];
+            for (((d, &v), &m), t) in dst
+                .iter_mut()
+                .zip(&logits[k * CELLS + s..][..n])
+                .zip(max.iter())
+                .zip(sum.iter_mut())
+            {
+                *d = (v - m).exp();
+                *t += *d;
+            }
+        }
+        for k in 0..CLASSES {
+            for (d, &t) in out[k * CELLS + s..][..n].iter_mut().zip(sum.iter()) {
+                *d /= t;
+            }
+        }
     }
 }
 

@@ -1,6 +1,6 @@
 //! What one scan allocates once the segmenter is warm, counted by a global allocator: no
 //! buffer of grid size (the input, output and argmax scratch are made once), and how many
-//! small allocations ort still makes per run.
+//! small allocations ort still makes per run; the same for a batch with probabilities.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
@@ -60,4 +60,22 @@ fn a_warm_segmenter_allocates_no_grid_sized_buffer_per_scan() {
     eprintln!("per scan: {n} Rust allocations, {bytes} bytes, the largest {largest} bytes");
     // A grid plane is 2 MB (f32) or 0.5 MB (u8): nothing near that may be allocated per scan.
     assert!(largest < 64 * 1024, "a {largest}-byte allocation per scan");
+
+    // A batch of two with probabilities: its tensors are made on the first call of that batch
+    // size, then reused.
+    let batch = [layers, layers];
+    let mut classes = vec![0u8; 2 * gridcore::CELLS];
+    let mut probs = vec![0f32; 2 * gridcore::CLASSES * gridcore::CELLS];
+    seg.segment_batch(&batch, &mut classes, Some(&mut probs))
+        .unwrap(); // warm-up of batch size 2
+    LARGEST.store(0, Ordering::Relaxed);
+    ON.store(true, Ordering::Relaxed);
+    for _ in 0..2 {
+        seg.segment_batch(&batch, &mut classes, Some(&mut probs))
+            .unwrap();
+    }
+    ON.store(false, Ordering::Relaxed);
+    let largest = LARGEST.load(Ordering::Relaxed);
+    eprintln!("per batch of 2 with probabilities: the largest allocation {largest} bytes");
+    assert!(largest < 64 * 1024, "a {largest}-byte allocation per batch");
 }
