@@ -24,6 +24,12 @@ endfunction()
 gridcore_example(minimal minimal.cpp)
 gridcore_example(bad_input bad_input.cpp)
 gridcore_example(cloud_check_test cloud_check_test.cpp)
+# The segmenter example needs a package built with GRIDCORE_FEATURES=infer.
+if(gridcore_INFER)
+  gridcore_example(segment segment.cpp)
+else()
+  message(STATUS "gridcore package without the segmenter: skipping segment (GRIDCORE_FEATURES=infer gridffi/package.sh)")
+endif()
 
 # The same minimal example against the shared library (in the plain build: a sanitized
 # libgridcore.so needs a sanitized program to load it).

@@ -1,5 +1,8 @@
 // bad_input: every kind of bad input through the ABI returns its status code; run under
 // AddressSanitizer + UBSan by the tests, which must see no error.
+//   bad_input [MODELS_DIR]
+// A package with the segmenter (GRIDCORE_INFER) checks it too, with the models of MODELS_DIR
+// (the project's models/: the fixture model and contract/, the files that break the contract).
 #include "common.hpp"
 
 #include <iostream>
@@ -25,7 +28,106 @@ static void expect_true(bool ok, const char *what) {
   }
 }
 
-int main() {
+static std::string last_error() {
+#if defined(GRIDCORE_INFER)
+  char buf[1024];
+  size_t n = 0;
+  gridcore_last_error_message(buf, sizeof buf, &n);
+  return std::string(buf, n);
+#else
+  return {};
+#endif
+}
+
+#if defined(GRIDCORE_INFER)
+// The segmenter's refusals: each with its status and, where a file is at fault, a detail naming
+// the file and what is wrong.
+static void segmenter_checks(const std::string &models) {
+  const std::string fixture = models + "/fixture-m3l-ido.onnx";
+  gridcore_segmenter *s = nullptr;
+  expect(gridcore_segmenter_new(nullptr, GRIDCORE_PROVIDER_CPU, 0, 1, 0, nullptr, &s), GRIDCORE_STATUS_NULL_PARAMETER,
+         "segmenter_new: NULL path");
+  expect(gridcore_segmenter_new(fixture.c_str(), 99, 0, 1, 0, nullptr, &s), GRIDCORE_STATUS_INVALID_ARGUMENT,
+         "segmenter_new: unknown provider");
+  expect(gridcore_segmenter_new(fixture.c_str(), GRIDCORE_PROVIDER_CPU, 0, 1, 8, nullptr, &s),
+         GRIDCORE_STATUS_INVALID_ARGUMENT, "segmenter_new: unknown flag");
+  const std::string missing = models + "/no-such-model.onnx";
+  expect(gridcore_segmenter_new(missing.c_str(), GRIDCORE_PROVIDER_CPU, 0, 1, 0, nullptr, &s), GRIDCORE_STATUS_MODEL,
+         "segmenter_new: missing file");
+  expect_true(last_error().find("no-such-model.onnx") != std::string::npos, "the detail names the missing file");
+  const char *broken[][2] = {{"wrong-input-name.onnx", "grid"},
+                             {"wrong-channel-count.onnx", "[N, 5, 501, 1001]"},
+                             {"missing-contract-key.onnx", "semgrid.contract"},
+                             {"wrong-output-shape.onnx", "[N, 12, 501, 1001]"}};
+  for (const auto &b : broken) {
+    const std::string path = models + "/contract/" + b[0];
+    expect(gridcore_segmenter_new(path.c_str(), GRIDCORE_PROVIDER_CPU, 0, 1, 0, nullptr, &s), GRIDCORE_STATUS_CONTRACT,
+           b[0]);
+    const std::string detail = last_error();
+    expect_true(detail.find(b[0]) != std::string::npos && detail.find(b[1]) != std::string::npos,
+                (std::string("the detail names ") + b[0] + " and " + b[1] + ": " + detail).c_str());
+  }
+#if !defined(GRIDCORE_INFER_CUDA)
+  // A GPU provider this library was built without: an error naming it, never a silent CPU run.
+  expect(gridcore_segmenter_new(fixture.c_str(), GRIDCORE_PROVIDER_CUDA, 0, 1, 0, nullptr, &s),
+         GRIDCORE_STATUS_PROVIDER, "segmenter_new: cuda in a build without it");
+  expect_true(last_error().find("cuda") != std::string::npos, "the detail names cuda");
+#endif
+
+  expect(gridcore_segmenter_new(fixture.c_str(), GRIDCORE_PROVIDER_CPU, 0, 1, 0, nullptr, &s), GRIDCORE_STATUS_OK,
+         "segmenter_new");
+  uint32_t provider = 0;
+  expect(gridcore_segmenter_provider(s, &provider), GRIDCORE_STATUS_OK, "segmenter_provider");
+  expect_true(provider == GRIDCORE_PROVIDER_CPU, "runs on the CPU");
+  gridcore_mapper *m = nullptr;
+  expect(gridcore_mapper_new(GRIDCORE_MODE_EXACT, 0.0f, &m), GRIDCORE_STATUS_OK, "mapper for the segmenter");
+  std::vector<uint8_t> classes(GRIDCORE_CELLS + 1, 200);
+  std::vector<float> probs(12 * GRIDCORE_CELLS);
+  expect(gridcore_segmenter_segment(s, m, classes.data(), GRIDCORE_CELLS - 1, nullptr, 0), GRIDCORE_STATUS_BUFFER_TOO_SMALL,
+         "segment: class buffer one short");
+  expect(gridcore_segmenter_segment(s, m, classes.data(), GRIDCORE_CELLS, probs.data(), probs.size() - 1),
+         GRIDCORE_STATUS_BUFFER_TOO_SMALL, "segment: probability buffer one short");
+  expect(gridcore_segmenter_segment(s, reinterpret_cast<gridcore_mapper *>(s), classes.data(), classes.size(), nullptr, 0),
+         GRIDCORE_STATUS_INVALID_HANDLE, "segment: a segmenter handle is not a mapper");
+  expect(gridcore_segmenter_segment(reinterpret_cast<gridcore_segmenter *>(m), m, classes.data(), classes.size(), nullptr,
+                                    0),
+         GRIDCORE_STATUS_INVALID_HANDLE, "segment: a mapper handle is not a segmenter");
+  // An empty scan's layers, classes written into exactly GRIDCORE_CELLS bytes, the rest untouched.
+  expect(gridcore_mapper_compute(m, nullptr, 0, 16, 0, 4, 8, 12, nullptr), GRIDCORE_STATUS_OK, "empty scan");
+  expect(gridcore_segmenter_segment(s, m, classes.data(), classes.size(), probs.data(), probs.size()), GRIDCORE_STATUS_OK,
+         "segment");
+  bool ids = true;
+  for (size_t i = 0; i < GRIDCORE_CELLS; ++i) ids = ids && classes[i] < 12;
+  expect_true(ids && classes[GRIDCORE_CELLS] == 200, "class ids 0-11 in GRIDCORE_CELLS bytes, nothing beyond");
+  double sum = 0;
+  for (size_t k = 0; k < 12; ++k) sum += probs[k * GRIDCORE_CELLS + 1234];
+  expect_true(std::fabs(sum - 1.0) < 1e-5, "a cell's probabilities sum to 1");
+  std::vector<float> layers(2 * GRIDCORE_LAYERS * GRIDCORE_CELLS);
+  expect(gridcore_segmenter_segment_layers(s, layers.data(), layers.size() - 1, 2, classes.data(), classes.size(), nullptr, 0),
+         GRIDCORE_STATUS_BUFFER_TOO_SMALL, "segment_layers: layers one short of two scans");
+  expect(gridcore_segmenter_segment_layers(s, layers.data(), layers.size(), 2, classes.data(), classes.size(), nullptr, 0),
+         GRIDCORE_STATUS_BUFFER_TOO_SMALL, "segment_layers: class buffer of one scan for two");
+  expect(gridcore_segmenter_segment_layers(s, layers.data(), layers.size(), std::numeric_limits<size_t>::max() / 4,
+                                           classes.data(), classes.size(), nullptr, 0),
+         GRIDCORE_STATUS_SIZE_OVERFLOW, "segment_layers: batch * layers overflows");
+  expect(gridcore_segmenter_segment_layers(s, layers.data(), layers.size(), 0, classes.data(), 0, nullptr, 0),
+         GRIDCORE_STATUS_OK, "segment_layers: an empty batch");
+  // Stale handles: free(a); b = new(); segment(a) is INVALID_HANDLE, a second free(a) is ignored.
+  gridcore_segmenter_free(s);
+  gridcore_segmenter *s2 = nullptr;
+  expect(gridcore_segmenter_new(fixture.c_str(), GRIDCORE_PROVIDER_CPU, 0, 1, 0, nullptr, &s2), GRIDCORE_STATUS_OK,
+         "segmenter b after free(a)");
+  expect(gridcore_segmenter_segment(s, m, classes.data(), classes.size(), nullptr, 0), GRIDCORE_STATUS_INVALID_HANDLE,
+         "segment(a) after b = new()");
+  gridcore_segmenter_free(s);
+  expect(gridcore_segmenter_provider(s2, &provider), GRIDCORE_STATUS_OK, "b lives after a double free(a)");
+  gridcore_segmenter_free(s2);
+  gridcore_segmenter_free(nullptr);
+  gridcore_mapper_free(m);
+}
+#endif
+
+int main(int argc, char **argv) {
   const float nan = std::numeric_limits<float>::quiet_NaN();
   const float inf = std::numeric_limits<float>::infinity();
   // Two good points, one NaN point, one infinite point (x, y, z, intensity).
@@ -152,6 +254,18 @@ int main() {
   gridcore_mapper_free(p2);
   gridcore_mapper_free(b);
 
+#if defined(GRIDCORE_INFER)
+  if (argc > 1) {
+    segmenter_checks(argv[1]);
+  } else {
+    ++failed;
+    std::cerr << "FAIL this library has the segmenter: give the models folder (bad_input MODELS_DIR)\n";
+  }
+#else
+  (void)argc;
+  (void)argv;
+  expect_true(last_error().empty(), "no segmenter in this library");
+#endif
   std::cout << "bad_input: " << passed << " passed, " << failed << " failed\n";
   return failed == 0 ? 0 : 1;
 }

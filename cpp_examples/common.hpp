@@ -35,10 +35,13 @@ inline std::vector<float> read_kitti(const std::string &path) {
   return v;
 }
 
-// Writes a C-order float32 .npy of shape (layers, rows, cols).
-inline void write_npy(const std::string &path, const std::vector<float> &data, size_t layers) {
-  std::string header = "{'descr': '<f4', 'fortran_order': False, 'shape': (" + std::to_string(layers) + ", " +
-                       std::to_string(GRIDCORE_ROWS) + ", " + std::to_string(GRIDCORE_COLS) + "), }";
+// Writes a C-order .npy of shape (planes, rows, cols), or (rows, cols) when planes is 0, of
+// `count` elements of type `descr` ('<f4', '|u1') at `data`.
+inline void write_npy_raw(const std::string &path, const void *data, size_t count, size_t elem_size, const char *descr,
+                          size_t planes) {
+  const std::string grid = std::to_string(GRIDCORE_ROWS) + ", " + std::to_string(GRIDCORE_COLS);
+  const std::string shape = planes == 0 ? grid : std::to_string(planes) + ", " + grid;
+  std::string header = std::string("{'descr': '") + descr + "', 'fortran_order': False, 'shape': (" + shape + "), }";
   while ((10 + header.size() + 1) % 64 != 0) header += ' ';
   header += '\n';
   std::ofstream f(path, std::ios::binary);
@@ -49,8 +52,18 @@ inline void write_npy(const std::string &path, const std::vector<float> &data, s
   f.put(static_cast<char>(len & 0xff));
   f.put(static_cast<char>(len >> 8));
   f.write(header.data(), static_cast<std::streamsize>(header.size()));
-  f.write(reinterpret_cast<const char *>(data.data()), static_cast<std::streamsize>(data.size() * sizeof(float)));
+  f.write(static_cast<const char *>(data), static_cast<std::streamsize>(count * elem_size));
   if (!f) throw std::runtime_error(path + ": write failed");
+}
+
+// Writes a C-order float32 .npy of shape (layers, rows, cols).
+inline void write_npy(const std::string &path, const std::vector<float> &data, size_t layers) {
+  write_npy_raw(path, data.data(), data.size(), sizeof(float), "<f4", layers);
+}
+
+// Writes a uint8 (rows, cols) .npy: a class grid, as `semgrid predict` writes it.
+inline void write_npy_u8(const std::string &path, const std::vector<uint8_t> &grid) {
+  write_npy_raw(path, grid.data(), grid.size(), 1, "|u1", 0);
 }
 
 // Writes one layer as an 8-bit PGM, `lo`..`hi` mapped to 1..255, NaN (no data) to 0.

@@ -60,6 +60,44 @@
  */
 #define GRIDCORE_UNLABELED 255
 
+#if defined(GRIDCORE_INFER)
+/*
+ Execution provider: the best this library and its ONNX Runtime have (TensorRT, CUDA, then
+ the CPU, falling back with a warning on stderr).
+ */
+#define GRIDCORE_PROVIDER_AUTO 0
+#endif
+
+#if defined(GRIDCORE_INFER)
+/*
+ Execution provider: ONNX Runtime's CPU provider.
+ */
+#define GRIDCORE_PROVIDER_CPU 1
+#endif
+
+#if defined(GRIDCORE_INFER)
+/*
+ Execution provider: CUDA (a library built with gridffi's `cuda` feature and an ONNX Runtime
+ with CUDA, e.g. the onnxruntime-gpu wheel's, through `ORT_DYLIB_PATH`).
+ */
+#define GRIDCORE_PROVIDER_CUDA 2
+#endif
+
+#if defined(GRIDCORE_INFER)
+/*
+ Execution provider: TensorRT (feature `tensorrt`), with CUDA and the CPU behind it.
+ */
+#define GRIDCORE_PROVIDER_TENSORRT 3
+#endif
+
+#if defined(GRIDCORE_INFER)
+/*
+ Flag of `gridcore_segmenter_new`: a GPU provider that cannot be used is the error
+ `GRIDCORE_STATUS_PROVIDER` instead of a warning and the CPU.
+ */
+#define GRIDCORE_SEGMENTER_REQUIRE_GPU 1
+#endif
+
 /*
  Result of a call. Values are fixed and never renumbered.
  */
@@ -101,6 +139,29 @@ enum gridcore_status
    The library could not allocate the storage of a new object (nothing was made).
    */
   GRIDCORE_STATUS_OUT_OF_MEMORY = 7,
+  /*
+   The model file cannot be read or loaded as an ONNX model (segmenter; the detail from
+   `gridcore_last_error_message`).
+   */
+  GRIDCORE_STATUS_MODEL = 8,
+  /*
+   The model breaks the model contract, version 1 (segmenter; detail as above).
+   */
+  GRIDCORE_STATUS_CONTRACT = 9,
+  /*
+   ONNX Runtime could not be found, fetched or loaded, or is older than 1.31 (segmenter;
+   detail as above).
+   */
+  GRIDCORE_STATUS_RUNTIME = 10,
+  /*
+   The execution provider asked for is not in this build or this ONNX Runtime, and
+   `GRIDCORE_SEGMENTER_REQUIRE_GPU` forbids the CPU fallback (segmenter; detail as above).
+   */
+  GRIDCORE_STATUS_PROVIDER = 11,
+  /*
+   ONNX Runtime failed while running the model (segmenter; detail as above).
+   */
+  GRIDCORE_STATUS_INFERENCE = 12,
 };
 #ifndef __cplusplus
 typedef uint32_t gridcore_status;
@@ -123,6 +184,14 @@ typedef struct gridcore_mapper gridcore_mapper;
  number of polar mappers, also across threads. Opaque handle.
  */
 typedef struct gridcore_polar_table gridcore_polar_table;
+
+#if defined(GRIDCORE_INFER)
+/*
+ A segmenter: a contract-v1 model in an ONNX Runtime session with its input and output
+ tensors, reused call after call. Opaque handle.
+ */
+typedef struct gridcore_segmenter gridcore_segmenter;
+#endif
 
 /*
  What one scan contributed.
@@ -317,6 +386,104 @@ gridcore_status gridcore_encoder_encode(gridcore_encoder *encoder,
                                         uint8_t *out,
                                         size_t len,
                                         size_t *out_labelled);
+
+#if defined(GRIDCORE_INFER)
+/*
+ Writes the message of the last failed segmenter call on this thread (which file, what is
+ wrong with it, the ONNX Runtime found and the one needed, ...) into `buf` (`len` bytes),
+ NUL-terminated and truncated to fit; `*out_n` gets its length. Empty when no segmenter call
+ on this thread has failed. Returns `GRIDCORE_STATUS_BUFFER_TOO_SMALL` when truncated.
+
+ # Safety
+ `buf` writable for `len` bytes, `out_n` writable.
+ */
+gridcore_status gridcore_last_error_message(char *buf, size_t len, size_t *out_n);
+#endif
+
+#if defined(GRIDCORE_INFER)
+/*
+ Loads the model at `model_path` (a NUL-terminated UTF-8 path) and checks it against the model
+ contract, version 1, in ONNX Runtime 1.31 (from `ORT_DYLIB_PATH`, else fetched once from
+ PyPI into the build's cache). `provider` is a `GRIDCORE_PROVIDER_*`, `device_id` the GPU,
+ `intra_threads` ONNX Runtime's threads (0: all cores), `flags` 0 or
+ `GRIDCORE_SEGMENTER_REQUIRE_GPU`, `tensorrt_cache` a folder for TensorRT's engines or NULL.
+ A file that breaks the contract is `GRIDCORE_STATUS_CONTRACT`; every failure leaves its
+ detail for `gridcore_last_error_message`. On success `*out` holds the handle; free it with
+ `gridcore_segmenter_free`.
+
+ # Safety
+ `model_path` and `tensorrt_cache` (if not NULL) NUL-terminated; `out` writable.
+ */
+gridcore_status gridcore_segmenter_new(const char *model_path,
+                                       uint32_t provider,
+                                       int32_t device_id,
+                                       uint32_t intra_threads,
+                                       uint32_t flags,
+                                       const char *tensorrt_cache,
+                                       gridcore_segmenter **out);
+#endif
+
+#if defined(GRIDCORE_INFER)
+/*
+ Frees a segmenter. NULL, freed and never-created handles are ignored.
+ */
+void gridcore_segmenter_free(gridcore_segmenter *segmenter);
+#endif
+
+#if defined(GRIDCORE_INFER)
+/*
+ `*out_provider` gets the provider the segmenter runs on (`GRIDCORE_PROVIDER_CPU`, `_CUDA` or
+ `_TENSORRT`: what `_AUTO` or a fallback came to).
+
+ # Safety
+ `out_provider` writable.
+ */
+gridcore_status gridcore_segmenter_provider(const gridcore_segmenter *segmenter,
+                                            uint32_t *out_provider);
+#endif
+
+#if defined(GRIDCORE_INFER)
+/*
+ Predicts the semantic grid of the mapper's last scan, reading its layers in place: `classes`
+ (`classes_len` bytes, at least `GRIDCORE_CELLS`) gets one class id (0-11) per cell,
+ row-major, the argmax of the 12 logits (ties to the lower id); `probabilities`, if not NULL
+ (`probabilities_len` floats, at least `12 * GRIDCORE_CELLS`), gets the per-class
+ probabilities (softmax), 12 planes of `GRIDCORE_CELLS` in class order. Allocates no buffer
+ of grid size once warm.
+
+ # Safety
+ `classes` writable for `classes_len` bytes; `probabilities` NULL or writable for
+ `probabilities_len` floats.
+ */
+gridcore_status gridcore_segmenter_segment(gridcore_segmenter *segmenter,
+                                           const gridcore_mapper *mapper,
+                                           uint8_t *classes,
+                                           size_t classes_len,
+                                           float *probabilities,
+                                           size_t probabilities_len);
+#endif
+
+#if defined(GRIDCORE_INFER)
+/*
+ As `gridcore_segmenter_segment`, for `batch` scans whose layers the caller holds: `layers`
+ (`layers_len` floats, at least `batch * GRIDCORE_LAYERS * GRIDCORE_CELLS`) holds each scan's
+ five layers as `gridcore_mapper_layers` writes them, scan after scan; scan `i`'s classes go
+ to `classes + i * GRIDCORE_CELLS`, its probabilities to
+ `probabilities + i * 12 * GRIDCORE_CELLS`. One model run for the whole batch. `batch = 0`
+ does nothing.
+
+ # Safety
+ `layers` readable for `layers_len` floats; the outputs as in `gridcore_segmenter_segment`.
+ */
+gridcore_status gridcore_segmenter_segment_layers(gridcore_segmenter *segmenter,
+                                                  const float *layers,
+                                                  size_t layers_len,
+                                                  size_t batch,
+                                                  uint8_t *classes,
+                                                  size_t classes_len,
+                                                  float *probabilities,
+                                                  size_t probabilities_len);
+#endif
 
 #ifdef __cplusplus
 } // extern "C"

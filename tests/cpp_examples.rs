@@ -62,11 +62,14 @@ fn built() -> Option<&'static Built> {
             notice("cmake not installed; C++ example tests skipped (see .ci/run for the packages)");
             return None;
         }
+        // Both packages have the segmenter when semgrid has inference (its default feature).
+        let features = if cfg!(feature = "infer") { "infer" } else { "" };
         let pkg = target_dir().join("gridcore-pkg");
         run(
             Command::new("bash")
                 .arg(root().join("gridffi/package.sh"))
-                .arg(&pkg),
+                .arg(&pkg)
+                .env("GRIDCORE_FEATURES", features),
             "gridffi/package.sh",
         );
         // The sanitizer build links a libgridcore built with AddressSanitizer too (nightly
@@ -83,7 +86,8 @@ fn built() -> Option<&'static Built> {
                 Command::new("bash")
                     .arg(root().join("gridffi/package.sh"))
                     .arg(&asan_pkg)
-                    .env("GRIDCORE_SANITIZE", "address"),
+                    .env("GRIDCORE_SANITIZE", "address")
+                    .env("GRIDCORE_FEATURES", features),
                 "GRIDCORE_SANITIZE=address gridffi/package.sh",
             );
             &asan_pkg
@@ -184,10 +188,80 @@ fn same_layers(out_dir: &Path, expected: &Path) {
 fn bad_input_returns_status_codes_under_asan_and_ubsan() {
     let Some(b) = built() else { return };
     let out = run(
-        &mut Command::new(b.asan.join("bad_input")),
+        Command::new(b.asan.join("bad_input")).arg(root().join("models")),
         "bad_input (ASan + UBSan)",
     );
     assert!(out.contains(" passed, 0 failed"), "{out}");
+}
+
+/// `semgrid predict` of the scan's exact layers with the demo model on 2 threads, and the
+/// probabilities: what the segmenter through the C ABI must give.
+#[cfg(feature = "infer")]
+fn predicted(b: &Built) -> &'static (PathBuf, PathBuf, tempfile::TempDir) {
+    static P: OnceLock<(PathBuf, PathBuf, tempfile::TempDir)> = OnceLock::new();
+    P.get_or_init(|| {
+        let dir = tempfile::tempdir().unwrap();
+        let layers = dir.path().join("layers");
+        std::fs::create_dir_all(&layers).unwrap();
+        std::fs::copy(&b.expected, layers.join("000000.npy")).unwrap();
+        let (pred, probs) = (dir.path().join("pred"), dir.path().join("probs"));
+        run(
+            Command::new(env!("CARGO_BIN_EXE_semgrid"))
+                .arg("predict")
+                .arg(root().join("models/demo-m3l-ido.onnx"))
+                .arg(&layers)
+                .arg("-o")
+                .arg(&pred)
+                .arg("--probabilities")
+                .arg(&probs)
+                .args(["--provider", "cpu", "--threads", "2"]),
+            "semgrid predict",
+        );
+        (pred.join("000000.npy"), probs.join("000000.npy"), dir)
+    })
+}
+
+#[cfg(feature = "infer")]
+#[test]
+fn segment_equals_semgrid_predict_under_asan() {
+    let Some(b) = built() else { return };
+    let (pred, probs, _) = predicted(b);
+    let out = tempfile::tempdir().unwrap();
+    let text = run(
+        Command::new(b.asan.join("segment"))
+            .arg(root().join("models/demo-m3l-ido.onnx"))
+            .arg(&b.scan)
+            .arg(out.path())
+            .args(["exact", "--probabilities"]),
+        "segment (ASan + UBSan)",
+    );
+    assert!(
+        text.contains("provider cpu") && text.contains("road="),
+        "{text}"
+    );
+    let read = |p: &Path| std::fs::read(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+    let (got, want) = (read(&out.path().join("classes.npy")), read(pred));
+    let (g, w) = (
+        npyz::NpyFile::new(&got[..]).unwrap(),
+        npyz::NpyFile::new(&want[..]).unwrap(),
+    );
+    assert_eq!(g.shape(), &[501, 1001]);
+    assert!(
+        g.into_vec::<u8>().unwrap() == w.into_vec::<u8>().unwrap(),
+        "the C ABI's classes differ from semgrid predict"
+    );
+    let (got, want) = (read(&out.path().join("probabilities.npy")), read(probs));
+    let g = npyz::NpyFile::new(&got[..]).unwrap();
+    assert_eq!(g.shape(), &[12, 501, 1001]);
+    let w = npyz::NpyFile::new(&want[..])
+        .unwrap()
+        .into_vec::<f32>()
+        .unwrap();
+    let g = g.into_vec::<f32>().unwrap();
+    assert!(
+        g.iter().zip(&w).all(|(a, b)| a.to_bits() == b.to_bits()),
+        "the C ABI's probabilities differ from semgrid predict --probabilities"
+    );
 }
 
 #[test]
@@ -306,12 +380,14 @@ fn an_install_prefix_works_with_pkg_config() {
     if !have("pkg-config") {
         return notice("pkg-config not installed; skipped");
     }
-    // A second, separate prefix, as `gridffi/package.sh /usr/local` would make.
+    // A second, separate prefix, as `gridffi/package.sh /usr/local` would make, without the
+    // segmenter: the header's declarations without GRIDCORE_INFER are compiled here.
     let prefix = tempfile::tempdir().unwrap();
     run(
         Command::new("bash")
             .arg(root().join("gridffi/package.sh"))
-            .arg(prefix.path()),
+            .arg(prefix.path())
+            .env_remove("GRIDCORE_FEATURES"),
         "package.sh PREFIX",
     );
     let flags = run(
@@ -320,31 +396,43 @@ fn an_install_prefix_works_with_pkg_config() {
             .env("PKG_CONFIG_PATH", prefix.path().join("lib/pkgconfig")),
         "pkg-config gridcore",
     );
+    assert!(!flags.contains("GRIDCORE_INFER"), "{flags}");
     // pkg-config's -lgridcore links the shared library (the CMake targets cover the static one).
+    let compile = |source: &str, exe: &Path| {
+        let mut cc = Command::new("c++");
+        cc.args([
+            "-std=c++17",
+            "-O2",
+            "-Wall",
+            "-Wextra",
+            "-Wpedantic",
+            "-Werror",
+            "-o",
+        ])
+        .arg(exe)
+        .arg(root().join("cpp_examples").join(source))
+        .args(flags.split_whitespace());
+        run(&mut cc, &format!("c++ {source} with pkg-config flags"));
+    };
     let exe = prefix.path().join("minimal_pc");
-    let mut cc = Command::new("c++");
-    cc.args([
-        "-std=c++17",
-        "-O2",
-        "-Wall",
-        "-Wextra",
-        "-Wpedantic",
-        "-Werror",
-        "-o",
-    ])
-    .arg(&exe)
-    .arg(root().join("cpp_examples/minimal.cpp"))
-    .args(flags.split_whitespace());
-    run(&mut cc, "c++ with pkg-config flags");
+    compile("minimal.cpp", &exe);
     let out = tempfile::tempdir().unwrap();
+    let lib = prefix.path().join("lib");
     run(
         Command::new(&exe)
             .arg(&b.scan)
             .arg(out.path())
-            .env("LD_LIBRARY_PATH", prefix.path().join("lib")),
+            .env("LD_LIBRARY_PATH", &lib),
         "minimal built with pkg-config",
     );
     same_layers(out.path(), &b.expected);
+    let bad = prefix.path().join("bad_input_pc");
+    compile("bad_input.cpp", &bad);
+    let text = run(
+        Command::new(&bad).env("LD_LIBRARY_PATH", &lib),
+        "bad_input without the segmenter",
+    );
+    assert!(text.contains(" passed, 0 failed"), "{text}");
 }
 
 /// Every process of the ROS test, each in its own process group, killed when the test ends,
@@ -377,7 +465,7 @@ impl Drop for Group {
 }
 
 #[test]
-fn ros1_node_publishes_the_layers_of_each_cloud() {
+fn ros1_node_publishes_the_layers_and_the_predicted_grid_of_each_cloud() {
     use std::os::unix::process::CommandExt;
     let Some(b) = built() else { return };
     let node = b.plain.join("ros/gridcore_ros/ros1_node");
@@ -428,6 +516,18 @@ fn ros1_node_publishes_the_layers_of_each_cloud() {
         "_output_prefix:=grid",
         "__name:=gridcore",
     ]);
+    // With the segmenter: the demo model on 2 CPU threads, as `semgrid predict` ran it.
+    #[cfg(feature = "infer")]
+    let classes = {
+        n.arg(format!(
+            "_model:={}",
+            root().join("models/demo-m3l-ido.onnx").display()
+        ))
+        .args(["_model_provider:=cpu", "_model_threads:=2"]);
+        Some(predicted(b).0.clone())
+    };
+    #[cfg(not(feature = "infer"))]
+    let classes: Option<PathBuf> = None;
     group.0.push(spawn(n, "node"));
     let py = if Path::new("/usr/bin/python3").exists() {
         "/usr/bin/python3"
@@ -444,7 +544,8 @@ fn ros1_node_publishes_the_layers_of_each_cloud() {
     check
         .arg(root().join("cpp_examples/ros/check_grids.py"))
         .arg(&b.expected)
-        .args(["grid", "velodyne", "45", "hostile"]);
+        .args(["grid", "velodyne", "45", "hostile"])
+        .args(classes.iter());
     env(&mut check);
     let mut checker = check
         .stdout(Stdio::piped())

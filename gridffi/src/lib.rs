@@ -70,10 +70,23 @@ pub enum gridcore_status {
     SizeOverflow = 6,
     /// The library could not allocate the storage of a new object (nothing was made).
     OutOfMemory = 7,
+    /// The model file cannot be read or loaded as an ONNX model (segmenter; the detail from
+    /// `gridcore_last_error_message`).
+    Model = 8,
+    /// The model breaks the model contract, version 1 (segmenter; detail as above).
+    Contract = 9,
+    /// ONNX Runtime could not be found, fetched or loaded, or is older than 1.31 (segmenter;
+    /// detail as above).
+    Runtime = 10,
+    /// The execution provider asked for is not in this build or this ONNX Runtime, and
+    /// `GRIDCORE_SEGMENTER_REQUIRE_GPU` forbids the CPU fallback (segmenter; detail as above).
+    Provider = 11,
+    /// ONNX Runtime failed while running the model (segmenter; detail as above).
+    Inference = 12,
 }
 
 impl gridcore_status {
-    const ALL: [gridcore_status; 8] = [
+    const ALL: [gridcore_status; 13] = [
         gridcore_status::Ok,
         gridcore_status::NullParameter,
         gridcore_status::InvalidArgument,
@@ -82,6 +95,11 @@ impl gridcore_status {
         gridcore_status::Panic,
         gridcore_status::SizeOverflow,
         gridcore_status::OutOfMemory,
+        gridcore_status::Model,
+        gridcore_status::Contract,
+        gridcore_status::Runtime,
+        gridcore_status::Provider,
+        gridcore_status::Inference,
     ];
 
     fn message(self) -> &'static str {
@@ -96,6 +114,11 @@ impl gridcore_status {
             gridcore_status::Panic => "internal error: a panic was caught at the library boundary",
             gridcore_status::SizeOverflow => "a size computation overflowed",
             gridcore_status::OutOfMemory => "not enough memory for the new object",
+            gridcore_status::Model => "the model file cannot be loaded as an ONNX model",
+            gridcore_status::Contract => "the model breaks the model contract (version 1)",
+            gridcore_status::Runtime => "ONNX Runtime cannot be found, loaded, or is too old",
+            gridcore_status::Provider => "the execution provider asked for is not available",
+            gridcore_status::Inference => "ONNX Runtime failed while running the model",
         }
     }
 }
@@ -311,24 +334,39 @@ pub unsafe extern "C" fn gridcore_status_message(
             .iter()
             .find(|s| **s as u32 == status)
             .map_or("unknown status code", |s| s.message());
-        if len == 0 {
-            // SAFETY: out_n checked non-null.
-            unsafe { *out_n = 0 };
-            return gridcore_status::BufferTooSmall;
-        }
-        let n = msg.len().min(len - 1);
-        // SAFETY: buf is writable for len bytes and n + 1 <= len.
-        unsafe {
-            std::ptr::copy_nonoverlapping(msg.as_ptr(), buf.cast::<u8>(), n);
-            *buf.add(n) = 0;
-            *out_n = n;
-        }
-        if n < msg.len() {
-            gridcore_status::BufferTooSmall
-        } else {
-            gridcore_status::Ok
-        }
+        // SAFETY: the caller's promise.
+        unsafe { write_message(msg, buf, len, out_n) }
     })
+}
+
+/// Writes `msg` into `buf` (`len` bytes), NUL-terminated and truncated to fit; `*out_n` gets
+/// the bytes written before the NUL. `BufferTooSmall` when truncated.
+///
+/// # Safety
+/// `buf` writable for `len` bytes; `out_n` writable.
+unsafe fn write_message(
+    msg: &str,
+    buf: *mut c_char,
+    len: usize,
+    out_n: *mut usize,
+) -> gridcore_status {
+    if len == 0 {
+        // SAFETY: out_n writable.
+        unsafe { *out_n = 0 };
+        return gridcore_status::BufferTooSmall;
+    }
+    let n = msg.len().min(len - 1);
+    // SAFETY: buf is writable for len bytes and n + 1 <= len.
+    unsafe {
+        std::ptr::copy_nonoverlapping(msg.as_ptr(), buf.cast::<u8>(), n);
+        *buf.add(n) = 0;
+        *out_n = n;
+    }
+    if n < msg.len() {
+        gridcore_status::BufferTooSmall
+    } else {
+        gridcore_status::Ok
+    }
 }
 
 /// A mapper whose stored heights get `height_offset_m` added, with the given polar table or
@@ -741,6 +779,12 @@ pub unsafe extern "C" fn gridcore_encoder_encode(
     })
 }
 
+// After the macros above, which it uses.
+#[cfg(feature = "infer")]
+mod infer;
+#[cfg(feature = "infer")]
+pub use infer::*;
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -950,7 +994,7 @@ mod tests {
         }
         assert_eq!(
             gridcore_status::ALL.len(),
-            gridcore_status::OutOfMemory as usize + 1
+            gridcore_status::Inference as usize + 1
         );
     }
 }
