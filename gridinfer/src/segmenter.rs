@@ -8,6 +8,36 @@ use ort::session::{RunOptions, Session};
 use ort::value::{Tensor, TensorRef, ValueType};
 use std::path::Path;
 
+/// Defines a function whose body is compiled twice: as the build targets (for any x86-64: SSE2)
+/// and for AVX2, which runs where this CPU has it (checked at run time; the check is one cached
+/// load). The loops below vectorise only with AVX2's blends, gathers and wider registers: the
+/// argmax took 14 ms for SSE2 and 1.5 ms for AVX2 on the development VM. Both versions are the
+/// same Rust code and give the same bits (no fused multiply-add or reassociation is enabled,
+/// only wider vectors of the same operations).
+/// `fn name / generic (args) body` defines `generic` (the body, for the build's target) and
+/// `name`, which runs the AVX2 version where it can.
+macro_rules! kernel {
+    ($(#[$m:meta])* fn $name:ident / $generic:ident($($a:ident: $t:ty),*) $body:block) => {
+        #[inline(always)]
+        fn $generic($($a: $t),*) $body
+
+        $(#[$m])*
+        fn $name($($a: $t),*) {
+            #[cfg(target_arch = "x86_64")]
+            #[target_feature(enable = "avx2")]
+            fn avx2($($a: $t),*) {
+                $generic($($a),*)
+            }
+            #[cfg(target_arch = "x86_64")]
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: `avx2` requires only that this CPU has AVX2, checked just above.
+                return unsafe { avx2($($a),*) };
+            }
+            $generic($($a),*)
+        }
+    };
+}
+
 /// Whole counts up to this (exclusive) are looked up in a `log1p` channel (256 KB per channel).
 const COUNT_TABLE: usize = 1 << 16;
 
@@ -249,20 +279,37 @@ struct Channel<'a> {
 impl Channel<'_> {
     /// Normalises the channel into `dst` (`CELLS` values).
     fn normalise(&self, dst: &mut [f32]) {
-        let src = self.src;
-        if self.table.is_empty() {
+        normalise_channel(self, dst);
+    }
+}
+
+kernel! {
+    /// The loop of [`Channel::normalise`].
+    fn normalise_channel / normalise_channel_generic(channel: &Channel<'_>, dst: &mut [f32]) {
+        let (src, norm) = (channel.src, channel.norm);
+        let Ok(table) = <&[f32; COUNT_TABLE]>::try_from(channel.table) else {
             for (d, &v) in dst.iter_mut().zip(src) {
-                *d = self.norm.apply(v);
+                *d = norm.apply(v);
             }
             return;
-        }
+        };
+        // A whole count below the table's end: the value `apply` gave it, looked up (the index
+        // clamped, so the loop has no branch and vectorises); a pass over the other values
+        // (fractions, NaN, counts past the table) only where there are any.
+        let last = COUNT_TABLE as i32 - 1;
+        let mut other = false;
         for (d, &v) in dst.iter_mut().zip(src) {
-            // A whole count below the table's end: the value `apply` gave it, looked up.
-            let n = v as usize;
-            *d = match self.table.get(n) {
-                Some(&t) if n as f32 == v => t,
-                _ => self.norm.apply(v),
-            };
+            let n = (v as i32).clamp(0, last);
+            other |= n as f32 != v;
+            *d = table[n as usize];
+        }
+        if other {
+            for (d, &v) in dst.iter_mut().zip(src) {
+                let n = (v as i32).clamp(0, last);
+                if n as f32 != v {
+                    *d = norm.apply(v);
+                }
+            }
         }
     }
 }
@@ -504,6 +551,12 @@ pub fn softmax(logits: &[f32], out: &mut [f32]) {
     if logits.len() < CLASSES * CELLS || out.len() < CLASSES * CELLS {
         return;
     }
+    softmax_cells(logits, out);
+}
+
+kernel! {
+    /// The loop of [`softmax`], on buffers of the right length.
+    fn softmax_cells / softmax_cells_generic(logits: &[f32], out: &mut [f32]) {
     let mut max = [0f32; ARGMAX_BLOCK];
     let mut sum = [0f32; ARGMAX_BLOCK];
     for s in (0..CELLS).step_by(ARGMAX_BLOCK) {
@@ -536,33 +589,34 @@ pub fn softmax(logits: &[f32], out: &mut [f32]) {
         }
     }
 }
+}
 
 /// Cells per block of the argmax: its running best logit and class (16 KB) stay in L1 while the
 /// 12 planes stream past, one pass over the logits.
 const ARGMAX_BLOCK: usize = 2048;
 
-/// The argmax of every cell into `out` (`CELLS` values), block by block.
-fn argmax_cells(logits: &[f32], out: &mut [u8]) {
-    let mut best = [0f32; ARGMAX_BLOCK];
-    let mut class = [0f32; ARGMAX_BLOCK];
-    for (i, o_blk) in out.chunks_mut(ARGMAX_BLOCK).enumerate() {
-        let s = i * ARGMAX_BLOCK;
-        let n = o_blk.len();
-        let (best, class) = (&mut best[..n], &mut class[..n]);
-        best.copy_from_slice(&logits[s..s + n]);
-        class.fill(0.0);
-        for k in 1..CLASSES {
-            let plane = &logits[k * CELLS + s..k * CELLS + s + n];
-            let kf = k as f32;
-            for ((b, c), &v) in best.iter_mut().zip(class.iter_mut()).zip(plane) {
-                // Greater, or the first NaN after numbers; a NaN already held stays.
-                let take = (v > *b) | (v.is_nan() & !b.is_nan());
-                *b = if take { v } else { *b };
-                *c = if take { kf } else { *c };
+kernel! {
+    /// The argmax of every cell into `out` (`CELLS` values), block by block.
+    fn argmax_cells / argmax_cells_generic(logits: &[f32], out: &mut [u8]) {
+        let mut best = [0f32; ARGMAX_BLOCK];
+        let mut class = [0u8; ARGMAX_BLOCK];
+        for (i, o_blk) in out.chunks_mut(ARGMAX_BLOCK).enumerate() {
+            let s = i * ARGMAX_BLOCK;
+            let n = o_blk.len();
+            let (best, class) = (&mut best[..n], &mut class[..n]);
+            best.copy_from_slice(&logits[s..s + n]);
+            class.fill(0);
+            for k in 1..CLASSES {
+                let plane = &logits[k * CELLS + s..k * CELLS + s + n];
+                let id = k as u8;
+                for ((b, c), &v) in best.iter_mut().zip(class.iter_mut()).zip(plane) {
+                    // Greater, or the first NaN after numbers; a NaN already held stays.
+                    let take = (v > *b) | (v.is_nan() & !b.is_nan());
+                    *b = if take { v } else { *b };
+                    *c = if take { id } else { *c };
+                }
             }
-        }
-        for (o, &c) in o_blk.iter_mut().zip(class.iter()) {
-            *o = c as u8;
+            o_blk.copy_from_slice(class);
         }
     }
 }
@@ -570,8 +624,7 @@ fn argmax_cells(logits: &[f32], out: &mut [u8]) {
 /// Per cell, the class with the largest of its 12 logits (`logits` is `[12, 501, 1001]`), ties
 /// to the lower class id; a NaN logit wins over numbers, the first NaN over later ones (as
 /// NumPy's `argmax`, which the training package uses). Writes `CELLS` values into `out`;
-/// allocates nothing. (Split over two threads it was slower on the 2-vCPU development VM:
-/// the loop is bound by memory, not by arithmetic.)
+/// allocates nothing. Compiled for AVX2 too, taken where the CPU has it (see `kernel!`).
 pub fn argmax(logits: &[f32], out: &mut [u8]) {
     let Some(out) = out.get_mut(..CELLS) else {
         return;
@@ -601,5 +654,82 @@ mod tests {
         argmax(&logits, &mut out);
         assert_eq!(&out[..5], &[0, 7, 3, 5, 0]);
         assert!(out[5..].iter().all(|&c| c == 0));
+    }
+
+    #[test]
+    fn the_avx2_kernels_give_the_bits_of_the_generic_ones() {
+        if !cfg!(target_arch = "x86_64") || !std::arch::is_x86_feature_detected!("avx2") {
+            use std::io::Write;
+            let _ = writeln!(
+                std::io::stderr(),
+                "NOTICE: no AVX2 here: only one version of the kernels runs"
+            );
+            return;
+        }
+        let mut x = 7u64;
+        let mut next = move || {
+            x = x
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            x >> 33
+        };
+        let logits: Vec<f32> = (0..CLASSES * CELLS)
+            .map(|i| match next() % 1000 {
+                0 => f32::NAN,
+                1 => f32::INFINITY,
+                2 => -0.0,
+                r => (r as f32 - 500.0) / 37.0 + (i % 3) as f32,
+            })
+            .collect();
+        let (mut a, mut b) = (vec![0u8; CELLS], vec![1u8; CELLS]);
+        argmax_cells(&logits, &mut a);
+        argmax_cells_generic(&logits, &mut b);
+        assert!(a == b, "argmax");
+        let (mut p, mut q) = (vec![0f32; CLASSES * CELLS], vec![1f32; CLASSES * CELLS]);
+        softmax_cells(&logits, &mut p);
+        softmax_cells_generic(&logits, &mut q);
+        let bits = |v: &[f32]| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
+        assert!(bits(&p) == bits(&q), "softmax");
+        // Whole counts, counts past the table, fractions, NaN, negatives, for a log1p channel;
+        // heights for an identity channel.
+        let src: Vec<f32> = (0..CELLS)
+            .map(|_| match next() % 50 {
+                0 => f32::NAN,
+                1 => 70000.0,
+                2 => 2.5,
+                3 => -1.0,
+                r => r as f32,
+            })
+            .collect();
+        for norm in [
+            crate::Normalisation {
+                log1p: true,
+                mean: 1.3,
+                std: 0.7,
+            },
+            crate::Normalisation {
+                log1p: false,
+                mean: -0.2,
+                std: 1.9,
+            },
+        ] {
+            let table: Vec<f32> = if norm.log1p {
+                (0..COUNT_TABLE).map(|k| norm.apply(k as f32)).collect()
+            } else {
+                Vec::new()
+            };
+            let channel = Channel {
+                src: &src,
+                norm: &norm,
+                table: &table,
+            };
+            let (mut d, mut e) = (vec![0f32; CELLS], vec![1f32; CELLS]);
+            normalise_channel(&channel, &mut d);
+            normalise_channel_generic(&channel, &mut e);
+            assert!(bits(&d) == bits(&e), "normalise");
+            // And both are `apply`, value by value.
+            let want: Vec<f32> = src.iter().map(|&v| norm.apply(v)).collect();
+            assert!(bits(&d) == bits(&want), "normalise vs apply");
+        }
     }
 }
