@@ -223,7 +223,8 @@ enum Cmd {
 
 #[derive(Subcommand)]
 enum BenchCmd {
-    /// Time the layer computation of one scan: single thread, warm mapper, file already read.
+    /// Time the layer computation of one scan: warm mapper, file already read; one thread, or
+    /// the scan split into --threads parts on as many threads (the same layers, bit for bit).
     ///
     /// Prints as its last line: layers mode=<mode> points=<n> median_ms=<x> min_ms=<y> max_ms=<z>
     Layers {
@@ -231,6 +232,21 @@ enum BenchCmd {
         scan: PathBuf,
         #[command(flatten)]
         map: MapArgs,
+        /// Timed repetitions (after one warm-up).
+        #[arg(long, default_value_t = 50)]
+        reps: usize,
+        /// Threads (1-16): 1 is the single-threaded call; N splits the scan into N parts run on
+        /// a pool of N threads.
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=16))]
+        threads: u64,
+    },
+    /// The floor under a layer computation: read every point of the scan once and write the
+    /// five planes once, nothing else, single thread (what no mapper can beat).
+    ///
+    /// Prints as its last line: floor points=<n> median_ms=<x> min_ms=<y> max_ms=<z>
+    Floor {
+        /// The scan (.bin).
+        scan: PathBuf,
         /// Timed repetitions (after one warm-up).
         #[arg(long, default_value_t = 50)]
         reps: usize,
@@ -430,8 +446,17 @@ fn run(cli: Cli) -> Result<()> {
             map,
         } => run_chain(&model, &root, &out, sequences, &gpu, jobs, &map),
         Cmd::Bench {
-            what: BenchCmd::Layers { scan, map, reps },
-        } => bench_layers(&scan, &map, reps),
+            what:
+                BenchCmd::Layers {
+                    scan,
+                    map,
+                    reps,
+                    threads,
+                },
+        } => bench_layers(&scan, &map, reps, threads as usize),
+        Cmd::Bench {
+            what: BenchCmd::Floor { scan, reps },
+        } => bench_floor(&scan, reps),
         Cmd::Bench {
             what: BenchCmd::Accuracy { scans },
         } => bench_accuracy(&scans),
@@ -660,18 +685,36 @@ fn layers(scan: &Path, out: &Path, png: Option<&Path>, map: &MapArgs) -> Result<
 }
 
 /// `semgrid bench layers`: the last line is the figure.
-fn bench_layers(scan: &Path, map: &MapArgs, reps: usize) -> Result<()> {
+fn bench_layers(scan: &Path, map: &MapArgs, reps: usize, threads: usize) -> Result<()> {
     let bytes = semgrid::io::read_scan_bytes(scan)?;
     let points = kitti_points(&bytes, scan)?;
     let mode: Mode = map.mode.into();
     let mut mapper = Mapper::new(mode, map.config()?)?;
-    mapper.compute(&points)?;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()?;
+    let compute = |m: &mut Mapper| {
+        if threads == 1 {
+            m.compute(&points)
+        } else {
+            pool.install(|| m.compute_parallel(&points, threads))
+        }
+    };
+    compute(&mut mapper)?;
     let mut ms = Vec::with_capacity(reps.max(1));
     for _ in 0..reps.max(1) {
-        let (r, t) = time_ms(|| std::hint::black_box(mapper.compute(&points)));
+        let (r, t) = time_ms(|| std::hint::black_box(compute(&mut mapper)));
         r?;
         ms.push(t);
     }
+    println!(
+        "threads: {threads} ({})",
+        if threads == 1 {
+            "the single-threaded call".to_string()
+        } else {
+            format!("the scan in {threads} parts on {threads} rayon threads")
+        }
+    );
     let (median, min, max) = spread(&mut ms);
     if let Some(lut_entries) = mapper.lut_entries() {
         println!("polar lookup table: {lut_entries} entries");
@@ -689,6 +732,34 @@ fn bench_layers(scan: &Path, map: &MapArgs, reps: usize) -> Result<()> {
         "layers mode={} points={} median_ms={median:.3} min_ms={min:.3} max_ms={max:.3}",
         mode.name(),
         points.len(),
+    );
+    Ok(())
+}
+
+/// `semgrid bench floor`.
+fn bench_floor(scan: &Path, reps: usize) -> Result<()> {
+    let bytes = semgrid::io::read_scan_bytes(scan)?;
+    let points = kitti_points(&bytes, scan)?;
+    let mut planes = vec![0f32; gridcore::LAYERS_LEN];
+    let pass = |planes: &mut [f32]| {
+        // Every field of every point read once (summed so that nothing is optimised away),
+        // every value of the five planes written once.
+        let s = points
+            .iter()
+            .fold(0f32, |a, p| a + p.x + p.y + p.z + p.intensity);
+        planes.fill(f32::NAN);
+        std::hint::black_box((s, &planes[..]));
+    };
+    pass(&mut planes);
+    let mut ms = Vec::with_capacity(reps.max(1));
+    for _ in 0..reps.max(1) {
+        let ((), t) = time_ms(|| pass(&mut planes));
+        ms.push(t);
+    }
+    let (median, min, max) = spread(&mut ms);
+    println!(
+        "floor points={} median_ms={median:.3} min_ms={min:.3} max_ms={max:.3}",
+        points.len()
     );
     Ok(())
 }

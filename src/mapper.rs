@@ -22,6 +22,20 @@ pub struct Mapper {
     inner: GridMapper<Box<[f32]>, Box<[u32]>>,
     polar: Option<(SharedLut, PolarGrid<Box<[f32]>>)>,
     mode: Mode,
+    /// Dense planes of the parts beyond the first of [`Mapper::compute_parallel`], made on
+    /// its first call with that many parts.
+    extra: Vec<f32>,
+}
+
+/// Runs gridcore's tasks on rayon's current pool (the global one, or the one installed).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Rayon;
+
+impl gridcore::Parallel for Rayon {
+    fn run_tasks<T: gridcore::Task>(&self, tasks: &mut [T]) {
+        use rayon::prelude::*;
+        tasks.par_iter_mut().for_each(|t| t.run());
+    }
 }
 
 impl Mapper {
@@ -46,7 +60,12 @@ impl Mapper {
             (Mode::Polar, None) => return Err(anyhow!("polar mode needs a lookup table")),
             (Mode::Exact, _) => None,
         };
-        Ok(Self { inner, polar, mode })
+        Ok(Self {
+            inner,
+            polar,
+            mode,
+            extra: Vec::new(),
+        })
     }
 
     /// The mode.
@@ -60,6 +79,35 @@ impl Mapper {
         let stats = match &mut self.polar {
             Some((lut, grid)) => self.inner.compute_polar(points, lut, grid),
             None => self.inner.compute_exact(points),
+        };
+        stats.map_err(|e| anyhow!("{} mapper: {e}", self.mode.name()))
+    }
+
+    /// Computes the layers of one scan split into `parts` parts (1 to 16) run on rayon's pool:
+    /// the same bits as [`Mapper::compute`]. Beyond the first part each takes 8 MB (exact) or
+    /// 4.6 MB (polar) of extra storage, made on the first call.
+    pub fn compute_parallel(
+        &mut self,
+        points: &StridedPoints<'_>,
+        parts: usize,
+    ) -> Result<ScanStats> {
+        let polar_config = self
+            .polar
+            .as_ref()
+            .map_or(PolarConfig::default(), |(lut, _)| lut.config());
+        let need = gridcore::parallel_extra_len(self.mode, parts, polar_config)
+            .map_err(|e| anyhow!("{parts} parts: {e}"))?;
+        if self.extra.len() < need {
+            self.extra.resize(need, 0.0);
+        }
+        let stats = match &mut self.polar {
+            Some((lut, grid)) => {
+                self.inner
+                    .compute_polar_parallel(points, lut, grid, &mut self.extra, parts, &Rayon)
+            }
+            None => self
+                .inner
+                .compute_exact_parallel(points, &mut self.extra, parts, &Rayon),
         };
         stats.map_err(|e| anyhow!("{} mapper: {e}", self.mode.name()))
     }

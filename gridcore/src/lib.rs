@@ -56,6 +56,7 @@ pub mod geometry;
 pub mod labels;
 mod layers;
 mod mapper;
+pub mod parallel;
 mod points;
 pub mod polar;
 
@@ -67,5 +68,6 @@ pub use labels::{LabelMap, CLASSES, CLASS_NAMES, UNLABELED};
 pub use layers::{GridLayers, Layer, ScanStats, LAYERS_LEN, LAYER_COUNT};
 pub use mapper::{GridMapper, MapperConfig, Mode, SCRATCH_LEN};
 pub use nalgebra;
+pub use parallel::{parallel_extra_len, Parallel, Sequential, Task, MAX_PARTS};
 pub use points::{Point, PointLayout, StridedPoints};
 pub use polar::{PolarConfig, PolarGrid, PolarLut, DEFAULT_LUT_LEN};

@@ -1,9 +1,9 @@
 //! The reusable grid mapper: computes the five layers of one scan after another into storage
 //! it was given once, allocating nothing.
 
-use crate::exact::trace;
 use crate::geometry::{cell_of, CELLS};
 use crate::layers::{GridLayers, Layer, ScanStats, LAYERS_LEN};
+use crate::parallel::exact_ray;
 use crate::points::StridedPoints;
 use crate::polar::{PolarGrid, PolarLut};
 use crate::Error;
@@ -68,9 +68,9 @@ pub const SCRATCH_LEN: usize = 2 * CELLS;
 /// dense layers are rewritten whole.
 #[derive(Debug)]
 pub struct GridMapper<F, U> {
-    layers: F,
-    scratch: U,
-    touched: usize,
+    pub(crate) layers: F,
+    pub(crate) scratch: U,
+    pub(crate) touched: usize,
     config: MapperConfig,
 }
 
@@ -126,7 +126,8 @@ where
     /// Computes all five layers of `points` with exact ray casting. Fails only with
     /// [`Error::BufferTooShort`] when the storage has shrunk since [`GridMapper::new`].
     pub fn compute_exact(&mut self, points: &StridedPoints<'_>) -> Result<ScanStats, Error> {
-        let offset = f64::from(self.config.height_offset_m);
+        // `+ 0.0`: a -0.0 offset is +0.0, so no height is -0.0 (see `parallel`).
+        let offset = f64::from(self.config.height_offset_m) + 0.0;
         let Planes {
             sparse,
             obs,
@@ -137,17 +138,7 @@ where
         minh.fill(f32::NAN);
         let mut sp = Sparse::new(sparse, scratch, self.touched, offset);
         sp.reset();
-        let stats = sp.bin(points, |x, y, z| {
-            let zf = f64::from(z);
-            trace(x, y, |i, t_entry, t_exit| {
-                let t = if zf < 0.0 { t_exit } else { t_entry };
-                let h = (offset + zf * t) as f32;
-                if let (Some(o), Some(m)) = (obs.get_mut(i), minh.get_mut(i)) {
-                    *o += 1.0;
-                    *m = m.min(h);
-                }
-            });
-        });
+        let stats = sp.bin(points, |x, y, z| exact_ray(obs, minh, offset, x, y, z));
         self.touched = sp.finish();
         Ok(stats)
     }
@@ -170,7 +161,7 @@ where
         }
         lut.check_storage()?;
         grid.check_storage()?;
-        let offset = f64::from(self.config.height_offset_m);
+        let offset = f64::from(self.config.height_offset_m) + 0.0;
         let Planes {
             sparse,
             obs,
@@ -181,7 +172,7 @@ where
         sp.reset();
         let stats = sp.bin(points, |x, y, z| grid.add_ray(x, y, z));
         self.touched = sp.finish();
-        grid.finish(self.config.height_offset_m);
+        grid.finish(self.config.height_offset_m + 0.0);
         grid.remap(lut, obs, minh);
         Ok(stats)
     }
@@ -207,18 +198,18 @@ where
 }
 
 /// The storage of one scan, split into the parts each step writes.
-struct Planes<'a> {
+pub(crate) struct Planes<'a> {
     /// Intensity, min and max detected height (`3 * CELLS`).
-    sparse: &'a mut [f32],
-    obs: &'a mut [f32],
-    minh: &'a mut [f32],
+    pub(crate) sparse: &'a mut [f32],
+    pub(crate) obs: &'a mut [f32],
+    pub(crate) minh: &'a mut [f32],
     /// Per-cell counts and the touched-cell list (`SCRATCH_LEN`).
-    scratch: &'a mut [u32],
+    pub(crate) scratch: &'a mut [u32],
 }
 
 /// The parts of the storage, checked on every scan: `AsMut` may hand out a shorter slice than
 /// it did in [`GridMapper::new`].
-fn split<'a, F: AsMut<[f32]>, U: AsMut<[u32]>>(
+pub(crate) fn split<'a, F: AsMut<[f32]>, U: AsMut<[u32]>>(
     layers: &'a mut F,
     scratch: &'a mut U,
 ) -> Result<Planes<'a>, Error> {
@@ -243,7 +234,7 @@ fn split<'a, F: AsMut<[f32]>, U: AsMut<[u32]>>(
 
 /// The sparse layers (intensity, min / max detected height) of one scan, binned per cell. The
 /// intensity sum is accumulated in f32 in the intensity plane and divided once at the end.
-struct Sparse<'a> {
+pub(crate) struct Sparse<'a> {
     planes: &'a mut [f32],
     counts: &'a mut [u32],
     touched: &'a mut [u32],
@@ -252,7 +243,12 @@ struct Sparse<'a> {
 }
 
 impl<'a> Sparse<'a> {
-    fn new(planes: &'a mut [f32], scratch: &'a mut [u32], n_touched: usize, offset: f64) -> Self {
+    pub(crate) fn new(
+        planes: &'a mut [f32],
+        scratch: &'a mut [u32],
+        n_touched: usize,
+        offset: f64,
+    ) -> Self {
         let (counts, touched) = scratch.split_at_mut(scratch.len() / 2);
         Self {
             planes,
@@ -264,7 +260,7 @@ impl<'a> Sparse<'a> {
     }
 
     /// Empties the cells the previous scan touched.
-    fn reset(&mut self) {
+    pub(crate) fn reset(&mut self) {
         for &i in self.touched.get(..self.n_touched).unwrap_or(&[]) {
             let i = i as usize;
             for layer in [
@@ -284,7 +280,11 @@ impl<'a> Sparse<'a> {
     }
 
     /// Bins every finite point and hands each one's ray to `ray(x, y, z)`.
-    fn bin(&mut self, points: &StridedPoints<'_>, mut ray: impl FnMut(f32, f32, f32)) -> ScanStats {
+    pub(crate) fn bin(
+        &mut self,
+        points: &StridedPoints<'_>,
+        mut ray: impl FnMut(f32, f32, f32),
+    ) -> ScanStats {
         let mut stats = ScanStats {
             points: points.len(),
             ..ScanStats::default()
@@ -338,7 +338,7 @@ impl<'a> Sparse<'a> {
     }
 
     /// Divides the intensity sums by the counts; returns the number of touched cells.
-    fn finish(self) -> usize {
+    pub(crate) fn finish(self) -> usize {
         for &i in self.touched.get(..self.n_touched).unwrap_or(&[]) {
             let i = i as usize;
             if let (Some(s), Some(&c)) = (self.planes.get_mut(i), self.counts.get(i)) {

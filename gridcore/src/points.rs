@@ -152,6 +152,48 @@ impl<'a> StridedPoints<'a> {
         Some(read_point(rec, &self.layout))
     }
 
+    /// The points `start..end` as a view of their own (clamped to `0..len()`).
+    pub fn range(&self, start: usize, end: usize) -> StridedPoints<'a> {
+        let end = end.min(self.count);
+        let start = start.min(end);
+        let data = self
+            .data
+            .get(start.saturating_mul(self.layout.stride)..)
+            .unwrap_or(&[]);
+        Self {
+            data,
+            count: end - start,
+            layout: self.layout,
+        }
+    }
+
+    /// Every `step`-th point from `start` (`start`, `start + step`, ...) as a view of its own;
+    /// empty when `step` is 0 or `start >= len()`.
+    pub fn every(&self, start: usize, step: usize) -> StridedPoints<'a> {
+        let empty = Self {
+            data: &[],
+            count: 0,
+            layout: self.layout,
+        };
+        let Some(stride) = self.layout.stride.checked_mul(step) else {
+            return empty;
+        };
+        if step == 0 || start >= self.count {
+            return empty;
+        }
+        let Some(data) = self.data.get(start * self.layout.stride..) else {
+            return empty;
+        };
+        Self {
+            data,
+            count: (self.count - start).div_ceil(step),
+            layout: PointLayout {
+                stride,
+                ..self.layout
+            },
+        }
+    }
+
     /// Iterates over the points in order.
     pub fn iter(&self) -> impl Iterator<Item = Point> + 'a {
         let layout = self.layout;

@@ -419,29 +419,24 @@ impl<B: AsRef<[f32]> + AsMut<[f32]>> PolarGrid<B> {
     }
 
     fn clear(&mut self) {
-        // Empty ray ends: no ray, no slope.
-        for p in self.parts().bins.chunks_exact_mut(2) {
-            p[0] = 0.0;
-            p[1] = f32::NAN;
-        }
+        clear_bins(self.parts().bins);
+    }
+
+    /// The bin plane (ray ends between scans), `2 * azimuth_bins * (range_bins + 1)` values.
+    pub(crate) fn plane(&mut self) -> &mut [f32] {
+        self.parts().bins
+    }
+
+    /// Number of range bins.
+    pub(crate) fn range_bins(&self) -> usize {
+        self.range_bins
     }
 
     /// Adds the ray to `(x, y, z)`, all finite.
     #[inline(always)]
     pub(crate) fn add_ray(&mut self, x: f32, y: f32, z: f32) {
-        let r = libm::sqrtf(x * x + y * y);
-        // r is finite and non-negative here; zero means no xy extent.
-        if r <= 0.0 {
-            return;
-        }
-        let cfg = self.config;
-        let (a, j) = polar_bin(&cfg, self.range_bins, x, y, r);
-        let i = 2 * (j * cfg.azimuth_bins as usize + a);
-        let slope = z / r;
-        if let Some([count, steepest]) = self.parts().bins.get_mut(i..i + 2) {
-            *count += 1.0;
-            *steepest = steepest.min(slope);
-        }
+        let (cfg, range_bins) = (self.config, self.range_bins);
+        add_ray_to(self.parts().bins, &cfg, range_bins, x, y, z);
     }
 
     /// Turns "rays ending in bin" into the bin's weight factor (passing rays times the bin's
@@ -496,10 +491,67 @@ impl<B: AsRef<[f32]> + AsMut<[f32]>> PolarGrid<B> {
         observability: &mut [f32],
         min_observed: &mut [f32],
     ) {
+        remap_cells(lut, self.parts().bins, 0, observability, min_observed);
+        self.clear();
+    }
+}
+
+/// Empties a bin plane (or a part of one that starts at a bin): no ray, no slope.
+pub(crate) fn clear_bins(bins: &mut [f32]) {
+    for p in bins.chunks_exact_mut(2) {
+        p[0] = 0.0;
+        p[1] = f32::NAN;
+    }
+}
+
+/// Adds the ray to `(x, y, z)` (all finite) to the ray ends of `bins`, a plane of `cfg`.
+#[inline(always)]
+pub(crate) fn add_ray_to(
+    bins: &mut [f32],
+    cfg: &PolarConfig,
+    range_bins: usize,
+    x: f32,
+    y: f32,
+    z: f32,
+) {
+    let r = libm::sqrtf(x * x + y * y);
+    // r is finite and non-negative here; zero means no xy extent.
+    if r <= 0.0 {
+        return;
+    }
+    let (a, j) = polar_bin(cfg, range_bins, x, y, r);
+    let i = 2 * (j * cfg.azimuth_bins as usize + a);
+    let slope = z / r;
+    if let Some([count, steepest]) = bins.get_mut(i..i + 2) {
+        *count += 1.0;
+        *steepest = steepest.min(slope);
+    }
+}
+
+/// Adds the ray ends of `src` into `dst` (two parts of planes that start at the same bin):
+/// counts summed, steepest slopes the minimum. Counts are whole numbers far below 2^24, so the
+/// sums are exact and the result does not depend on how rays were split between planes.
+pub(crate) fn merge_bins(dst: &mut [f32], src: &[f32]) {
+    for (d, s) in dst.chunks_exact_mut(2).zip(src.chunks_exact(2)) {
+        d[0] += s[0];
+        d[1] = d[1].min(s[1]);
+    }
+}
+
+/// Remaps cells `first..first + observability.len()` from the bin values `values` (after
+/// [`PolarGrid::finish`]) through `lut` into the two planes' parts.
+pub(crate) fn remap_cells<E: AsRef<[u32]>>(
+    lut: &PolarLut<E>,
+    values: &[f32],
+    first: usize,
+    observability: &mut [f32],
+    min_observed: &mut [f32],
+) {
+    {
         let (offsets, entries) = lut.offsets_and_entries();
-        let values = self.parts().bins;
+        let offsets = offsets.get(first..).unwrap_or(&[]);
         let cells = observability.iter_mut().zip(min_observed.iter_mut());
-        let mut start = 0usize;
+        let mut start = offsets.first().map_or(0, |&o| o as usize);
         for ((obs, minh), end) in cells.zip(offsets.iter().skip(1)) {
             let end = *end as usize;
             let mut acc = 0.0f32;
@@ -520,6 +572,5 @@ impl<B: AsRef<[f32]> + AsMut<[f32]>> PolarGrid<B> {
             *minh = if acc >= 0.5 { low } else { f32::NAN };
             start = end;
         }
-        self.clear();
     }
 }

@@ -13,6 +13,7 @@ mod encoding;
 #[path = "../common/labels.rs"]
 mod labels;
 mod no_panic;
+mod parallel;
 mod realistic;
 mod reference;
 mod strategies;

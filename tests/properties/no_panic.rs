@@ -163,6 +163,12 @@ proptest! {
             if let Ok(p) = StridedPoints::new(&data, count, layout) {
                 let _ = (p.len(), p.is_empty(), p.layout(), p.get(i));
                 let _ = p.iter().filter(|q| q.is_finite()).count();
+                for (a, b) in [(i, count), (i % 8, i % 5), (count, i)] {
+                    let r = p.range(a, b);
+                    let e = p.every(a, b);
+                    let _ = r.iter().chain(e.iter()).filter(|q| q.is_finite()).count();
+                    let _ = (r.get(i), e.get(i % 4), e.len());
+                }
             }
         }
         let buf = vec![0.0f32; layer_len];
@@ -269,6 +275,8 @@ proptest! {
         shrink_grid in 0usize..4_000_000,
         shrink_lut in len_near(DEFAULT_LUT_LEN),
         pts in prop::collection::vec(prop::array::uniform4(any_f32()), 0..20),
+        parts in prop_oneof![0usize..4, Just(gridcore::MAX_PARTS + 1), any_usize()],
+        extra_len in prop_oneof![0usize..8, 2 * CELLS - 1..2 * CELLS + 1],
     ) {
         let bytes: Vec<u8> = pts.iter().flatten().flat_map(|v| v.to_ne_bytes()).collect();
         let points = StridedPoints::from_kitti_bytes(&bytes).unwrap();
@@ -301,6 +309,14 @@ proptest! {
         prop_assert_eq!(polar.is_ok(), whole && polar_storage);
         let _ = m.compute(&points, Mode::Polar, Some((&*lut, &mut grid)));
         let _ = m.compute::<Vec<u32>, Vec<f32>>(&points, Mode::Polar, None);
+        // In parts: storage of any length, any number of parts; an error unless all is there.
+        let mut extra = vec![0.0f32; extra_len];
+        let need = gridcore::parallel_extra_len(Mode::Exact, parts, cfg);
+        let exact = m.compute_exact_parallel(&points, &mut extra, parts, &gridcore::Sequential);
+        let fits = need.is_ok_and(|n| n <= extra_len) && parts >= 1;
+        prop_assert_eq!(exact.is_ok(), whole && fits);
+        let _ = gridcore::parallel_extra_len(Mode::Polar, parts, cfg);
+        let _ = m.compute_polar_parallel(&points, &lut, &mut grid, &mut extra, parts, &gridcore::Sequential);
         let _ = (m.layers().as_slice().len(), lut.entries(), lut.config());
         vlut.store(usize::MAX, Ordering::Relaxed);
     }

@@ -1,0 +1,543 @@
+//! One scan computed in parts that may run at the same time, with layers bit-identical to the
+//! single-threaded [`GridMapper::compute_exact`] / [`GridMapper::compute_polar`].
+//!
+//! gridcore starts no thread: the caller hands it a [`Parallel`] (e.g. rayon's `par_iter_mut`
+//! over the tasks, or scoped threads), and gridcore gives it a slice of [`Task`]s per phase,
+//! each holding disjoint parts of the caller's buffers (no locks, no atomics):
+//!
+//! 1. the sparse layers and statistics of all points (one task), and the rays of `parts`
+//!    interleaved runs of points (run `k` takes points `k`, `k + parts`, ...: a scan stored ring
+//!    by ring has its long rays in some rings, so consecutive runs would be uneven), each into
+//!    dense planes of its own: the mapper's for the first run, `extra` storage for the others
+//!    (exact: observability and min observed height; polar: a bin plane);
+//! 2. the planes of the other runs merged into the first, by bands of cells (or bins);
+//! 3. polar only: the suffix pass (one task), then the remap by bands of cells, then the bin
+//!    plane cleared by bands.
+//!
+//! Why the result equals the single-threaded one bit for bit: a ray's contributions are whole
+//! counts (exact in `f32` far beyond any scan) and minima, and neither depends on the order
+//! in which rays arrive; the one order-dependent sum (the intensities) stays in one task. The
+//! height offset is taken as `offset + 0.0`, so that no height is `-0.0` and the minimum of
+//! `+0.0` and `-0.0` cannot depend on order either.
+
+use crate::exact::trace;
+use crate::geometry::CELLS;
+use crate::layers::ScanStats;
+use crate::mapper::{split, GridMapper, Planes, Sparse};
+use crate::points::StridedPoints;
+use crate::polar::{
+    add_ray_to, clear_bins, merge_bins, remap_cells, PolarConfig, PolarGrid, PolarLut,
+};
+use crate::{Error, Mode};
+
+/// Most parts one scan may be split into.
+pub const MAX_PARTS: usize = 16;
+
+/// One piece of one phase of a scan computed in parts.
+pub trait Task: Send {
+    /// Does the work.
+    fn run(&mut self);
+}
+
+/// Runs the tasks of one phase: every task once, in any order, on any threads, and returns
+/// when all have run.
+pub trait Parallel {
+    /// Runs every task of `tasks`.
+    fn run_tasks<T: Task>(&self, tasks: &mut [T]);
+}
+
+/// Runs the tasks one after another on the calling thread.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Sequential;
+
+impl Parallel for Sequential {
+    fn run_tasks<T: Task>(&self, tasks: &mut [T]) {
+        for t in tasks {
+            t.run();
+        }
+    }
+}
+
+/// Length in `f32` of the `extra` storage for a scan in `parts` parts in `mode` (`polar`: the
+/// polar configuration): one dense part per part beyond the first. 0 for `parts <= 1`.
+pub fn parallel_extra_len(mode: Mode, parts: usize, polar: PolarConfig) -> Result<usize, Error> {
+    if parts > MAX_PARTS {
+        return Err(Error::InvalidConfig);
+    }
+    let per_part = match mode {
+        Mode::Exact => 2 * CELLS,
+        Mode::Polar => {
+            polar.check()?;
+            plane_len(&polar)
+        }
+    };
+    Ok(parts.saturating_sub(1) * per_part)
+}
+
+/// Values of a polar bin plane.
+fn plane_len(cfg: &PolarConfig) -> usize {
+    2 * cfg.azimuth_bins as usize * (cfg.range_bins() + 1)
+}
+
+/// Splits `v` into `n` consecutive parts of nearly equal length, each a multiple of `align`
+/// values (but the last), into `out`; returns the number of parts.
+fn bands<'a, T>(mut v: &'a mut [T], n: usize, align: usize, out: &mut [&'a mut [T]]) -> usize {
+    let n = n.clamp(1, out.len());
+    let units = v.len() / align;
+    for (k, slot) in out.iter_mut().take(n).enumerate() {
+        let len = if k + 1 == n {
+            v.len()
+        } else {
+            (units / n + usize::from(k < units % n)) * align
+        };
+        let at = len.min(v.len());
+        let (head, tail) = core::mem::take(&mut v).split_at_mut(at);
+        *slot = head;
+        v = tail;
+    }
+    n
+}
+
+/// Phase 1: the sparse layers, or the rays of one run of points.
+enum ScanTask<'a> {
+    Sparse {
+        sparse: Sparse<'a>,
+        points: StridedPoints<'a>,
+        stats: ScanStats,
+    },
+    ExactRays {
+        points: StridedPoints<'a>,
+        obs: &'a mut [f32],
+        minh: &'a mut [f32],
+        offset: f64,
+        /// Whether the planes are extra storage, to be emptied first.
+        clear: bool,
+    },
+    PolarRays {
+        points: StridedPoints<'a>,
+        bins: &'a mut [f32],
+        config: PolarConfig,
+        range_bins: usize,
+        clear: bool,
+    },
+    Done,
+}
+
+impl Task for ScanTask<'_> {
+    fn run(&mut self) {
+        match self {
+            ScanTask::Sparse {
+                sparse,
+                points,
+                stats,
+            } => {
+                sparse.reset();
+                *stats = sparse.bin(points, |_, _, _| {});
+            }
+            ScanTask::ExactRays {
+                points,
+                obs,
+                minh,
+                offset,
+                clear,
+            } => {
+                if *clear {
+                    obs.fill(0.0);
+                    minh.fill(f32::NAN);
+                }
+                let offset = *offset;
+                for p in points.iter().filter(|p| p.is_finite()) {
+                    exact_ray(obs, minh, offset, p.x, p.y, p.z);
+                }
+            }
+            ScanTask::PolarRays {
+                points,
+                bins,
+                config,
+                range_bins,
+                clear,
+            } => {
+                if *clear {
+                    clear_bins(bins);
+                }
+                for p in points.iter().filter(|p| p.is_finite()) {
+                    add_ray_to(bins, config, *range_bins, p.x, p.y, p.z);
+                }
+            }
+            ScanTask::Done => {}
+        }
+    }
+}
+
+/// The ray to `(x, y, z)` into the exact dense planes, as [`GridMapper::compute_exact`] adds it.
+#[inline(always)]
+pub(crate) fn exact_ray(obs: &mut [f32], minh: &mut [f32], offset: f64, x: f32, y: f32, z: f32) {
+    let zf = f64::from(z);
+    trace(x, y, |i, t_entry, t_exit| {
+        let t = if zf < 0.0 { t_exit } else { t_entry };
+        let h = (offset + zf * t) as f32;
+        if let (Some(o), Some(m)) = (obs.get_mut(i), minh.get_mut(i)) {
+            *o += 1.0;
+            *m = m.min(h);
+        }
+    });
+}
+
+/// Phase 2: one band of the other runs' planes merged into the first run's.
+struct MergeTask<'a> {
+    /// The band of the first run's planes: exact observability (or a polar bin plane's band).
+    dst: &'a mut [f32],
+    /// Exact: the band of min observed height; polar: empty.
+    dst_min: &'a mut [f32],
+    /// The same band of each other run's planes (`srcs[..n]`).
+    srcs: [(&'a [f32], &'a [f32]); MAX_PARTS],
+    n: usize,
+    polar: bool,
+}
+
+impl Task for MergeTask<'_> {
+    fn run(&mut self) {
+        for &(a, b) in self.srcs.iter().take(self.n) {
+            if self.polar {
+                merge_bins(self.dst, a);
+            } else {
+                for (d, &s) in self.dst.iter_mut().zip(a) {
+                    *d += s;
+                }
+                for (d, &s) in self.dst_min.iter_mut().zip(b) {
+                    *d = d.min(s);
+                }
+            }
+        }
+    }
+}
+
+/// Phase 3 (polar): the remap of one band of cells, or the clearing of one band of bins.
+enum PolarTask<'a, E> {
+    Remap {
+        lut: &'a PolarLut<E>,
+        values: &'a [f32],
+        first: usize,
+        obs: &'a mut [f32],
+        minh: &'a mut [f32],
+    },
+    Clear(&'a mut [f32]),
+}
+
+impl<E: AsRef<[u32]> + Sync> Task for PolarTask<'_, E> {
+    fn run(&mut self) {
+        match self {
+            PolarTask::Remap {
+                lut,
+                values,
+                first,
+                obs,
+                minh,
+            } => remap_cells(lut, values, *first, obs, minh),
+            PolarTask::Clear(bins) => clear_bins(bins),
+        }
+    }
+}
+
+/// The mapper's storage for one scan in parts.
+struct Setup<'a> {
+    planes: Planes<'a>,
+    extra: &'a mut [f32],
+    parts: usize,
+    offset: f64,
+}
+
+impl<F, U> GridMapper<F, U>
+where
+    F: AsRef<[f32]> + AsMut<[f32]>,
+    U: AsRef<[u32]> + AsMut<[u32]>,
+{
+    fn setup<'a>(
+        &'a mut self,
+        extra: &'a mut [f32],
+        parts: usize,
+        need: usize,
+    ) -> Result<Setup<'a>, Error> {
+        if parts == 0 || parts > MAX_PARTS {
+            return Err(Error::InvalidConfig);
+        }
+        let extra = extra.get_mut(..need).ok_or(Error::BufferTooShort)?;
+        // `+ 0.0` turns a -0.0 offset into +0.0 (see the module documentation).
+        let offset = f64::from(self.config().height_offset_m) + 0.0;
+        let planes = split(&mut self.layers, &mut self.scratch)?;
+        Ok(Setup {
+            planes,
+            extra,
+            parts,
+            offset,
+        })
+    }
+
+    /// Computes all five layers of `points` with exact ray casting, as
+    /// [`GridMapper::compute_exact`] does and with the same bits, in `parts` parts (1 to
+    /// [`MAX_PARTS`]) run by `parallel`. `extra` holds at least
+    /// [`parallel_extra_len`]`(Mode::Exact, parts, _)` values (8 MB per part beyond the first).
+    pub fn compute_exact_parallel<P: Parallel>(
+        &mut self,
+        points: &StridedPoints<'_>,
+        extra: &mut [f32],
+        parts: usize,
+        parallel: &P,
+    ) -> Result<ScanStats, Error> {
+        let need = parallel_extra_len(Mode::Exact, parts, PolarConfig::default())?;
+        let touched = self.touched;
+        let Setup {
+            planes,
+            extra,
+            parts,
+            offset,
+        } = self.setup(extra, parts, need)?;
+        let Planes {
+            sparse,
+            obs,
+            minh,
+            scratch,
+        } = planes;
+        obs.fill(0.0);
+        minh.fill(f32::NAN);
+        let sparse = Sparse::new(sparse, scratch, touched, offset);
+        let mut extras = extra.chunks_exact_mut(2 * CELLS);
+        let mut tasks: [ScanTask<'_>; MAX_PARTS + 1] = core::array::from_fn(|_| ScanTask::Done);
+        tasks[0] = ScanTask::Sparse {
+            sparse,
+            points: *points,
+            stats: ScanStats::default(),
+        };
+        let mut first = Some((obs, minh));
+        for (k, task) in tasks.iter_mut().enumerate().skip(1).take(parts) {
+            let run = points.every(k - 1, parts);
+            let (o, m, clear) = match first.take() {
+                Some((o, m)) => (o, m, false),
+                None => {
+                    let Some(e) = extras.next() else { break };
+                    let (o, m) = e.split_at_mut(CELLS);
+                    (o, m, true)
+                }
+            };
+            *task = ScanTask::ExactRays {
+                points: run,
+                obs: o,
+                minh: m,
+                offset,
+                clear,
+            };
+        }
+        parallel.run_tasks(&mut tasks[..parts + 1]);
+        let mut it = tasks.into_iter();
+        let (sparse, stats) = match it.next() {
+            Some(ScanTask::Sparse { sparse, stats, .. }) => (sparse, stats),
+            _ => return Err(Error::InvalidConfig),
+        };
+        let Some(ScanTask::ExactRays { obs, minh, .. }) = it.next() else {
+            return Err(Error::InvalidConfig);
+        };
+        // Phase 2: the other runs' planes into the first, band by band.
+        let mut srcs: [(&[f32], &[f32]); MAX_PARTS] = [(&[], &[]); MAX_PARTS];
+        let mut m = 0;
+        for task in it.take(parts - 1) {
+            if let ScanTask::ExactRays { obs, minh, .. } = task {
+                srcs[m] = (obs, minh);
+                m += 1;
+            }
+        }
+        if m > 0 {
+            let mut obs_bands: [&mut [f32]; MAX_PARTS] = Default::default();
+            let mut min_bands: [&mut [f32]; MAX_PARTS] = Default::default();
+            let b = bands(obs, parts, 1, &mut obs_bands);
+            bands(minh, parts, 1, &mut min_bands);
+            let mut merges: [MergeTask<'_>; MAX_PARTS] = core::array::from_fn(|_| MergeTask {
+                dst: &mut [],
+                dst_min: &mut [],
+                srcs: [(&[], &[]); MAX_PARTS],
+                n: 0,
+                polar: false,
+            });
+            let mut start = 0;
+            for ((task, o), mn) in merges
+                .iter_mut()
+                .zip(obs_bands.iter_mut())
+                .zip(min_bands.iter_mut())
+                .take(b)
+            {
+                let len = o.len();
+                for (slot, src) in task.srcs.iter_mut().zip(srcs.iter().take(m)) {
+                    *slot = (
+                        src.0.get(start..start + len).unwrap_or(&[]),
+                        src.1.get(start..start + len).unwrap_or(&[]),
+                    );
+                }
+                task.dst = core::mem::take(o);
+                task.dst_min = core::mem::take(mn);
+                task.n = m;
+                start += len;
+            }
+            parallel.run_tasks(&mut merges[..b]);
+        }
+        self.touched = sparse.finish();
+        Ok(stats)
+    }
+
+    /// Computes all five layers of `points`, the dense ones with the polar method, as
+    /// [`GridMapper::compute_polar`] does and with the same bits, in `parts` parts (1 to
+    /// [`MAX_PARTS`]) run by `parallel`. `extra` holds at least
+    /// [`parallel_extra_len`]`(Mode::Polar, parts, lut.config())` values (one polar bin plane,
+    /// 4.6 MB by default, per part beyond the first).
+    pub fn compute_polar_parallel<E, B, P>(
+        &mut self,
+        points: &StridedPoints<'_>,
+        lut: &PolarLut<E>,
+        grid: &mut PolarGrid<B>,
+        extra: &mut [f32],
+        parts: usize,
+        parallel: &P,
+    ) -> Result<ScanStats, Error>
+    where
+        E: AsRef<[u32]> + Sync,
+        B: AsRef<[f32]> + AsMut<[f32]>,
+        P: Parallel,
+    {
+        let config = lut.config();
+        if config != grid.config() {
+            return Err(Error::LutMismatch);
+        }
+        lut.check_storage()?;
+        grid.check_storage()?;
+        let need = parallel_extra_len(Mode::Polar, parts, config)?;
+        let touched = self.touched;
+        let height_offset = self.config().height_offset_m + 0.0;
+        let Setup {
+            planes,
+            extra,
+            parts,
+            offset,
+        } = self.setup(extra, parts, need)?;
+        let Planes {
+            sparse,
+            obs,
+            minh,
+            scratch,
+        } = planes;
+        let sparse = Sparse::new(sparse, scratch, touched, offset);
+        let range_bins = grid.range_bins();
+        let len = plane_len(&config);
+        let stats;
+        let sparse = {
+            let main = grid.plane().get_mut(..len).ok_or(Error::BufferTooShort)?;
+            let mut extras = extra.chunks_exact_mut(len);
+            let mut tasks: [ScanTask<'_>; MAX_PARTS + 1] = core::array::from_fn(|_| ScanTask::Done);
+            tasks[0] = ScanTask::Sparse {
+                sparse,
+                points: *points,
+                stats: ScanStats::default(),
+            };
+            let mut first = Some(main);
+            for (k, task) in tasks.iter_mut().enumerate().skip(1).take(parts) {
+                let run = points.every(k - 1, parts);
+                let (bins, clear) = match first.take() {
+                    Some(b) => (b, false),
+                    None => match extras.next() {
+                        Some(e) => (e, true),
+                        None => break,
+                    },
+                };
+                *task = ScanTask::PolarRays {
+                    points: run,
+                    bins,
+                    config,
+                    range_bins,
+                    clear,
+                };
+            }
+            parallel.run_tasks(&mut tasks[..parts + 1]);
+            let mut it = tasks.into_iter();
+            let sparse = match it.next() {
+                Some(ScanTask::Sparse {
+                    sparse, stats: s, ..
+                }) => {
+                    stats = s;
+                    sparse
+                }
+                _ => return Err(Error::InvalidConfig),
+            };
+            let Some(ScanTask::PolarRays { bins: main, .. }) = it.next() else {
+                return Err(Error::InvalidConfig);
+            };
+            let mut srcs: [&[f32]; MAX_PARTS] = [&[]; MAX_PARTS];
+            let mut m = 0;
+            for task in it.take(parts - 1) {
+                if let ScanTask::PolarRays { bins, .. } = task {
+                    srcs[m] = bins;
+                    m += 1;
+                }
+            }
+            if m > 0 {
+                let mut main_bands: [&mut [f32]; MAX_PARTS] = Default::default();
+                let b = bands(main, parts, 2, &mut main_bands);
+                let mut merges: [MergeTask<'_>; MAX_PARTS] = core::array::from_fn(|_| MergeTask {
+                    dst: &mut [],
+                    dst_min: &mut [],
+                    srcs: [(&[], &[]); MAX_PARTS],
+                    n: 0,
+                    polar: true,
+                });
+                let mut start = 0;
+                for (task, band) in merges.iter_mut().zip(main_bands.iter_mut()).take(b) {
+                    let l = band.len();
+                    for (slot, src) in task.srcs.iter_mut().zip(srcs.iter().take(m)) {
+                        *slot = (src.get(start..start + l).unwrap_or(&[]), &[]);
+                    }
+                    task.dst = core::mem::take(band);
+                    task.n = m;
+                    start += l;
+                }
+                parallel.run_tasks(&mut merges[..b]);
+            }
+            sparse
+        };
+        let touched = sparse.finish();
+        // Phase 3: the suffix pass, then the remap by bands of cells, then the clear.
+        grid.finish(height_offset);
+        let values = grid.plane();
+        {
+            let mut obs_bands: [&mut [f32]; MAX_PARTS] = Default::default();
+            let mut min_bands: [&mut [f32]; MAX_PARTS] = Default::default();
+            let b = bands(obs, parts, 1, &mut obs_bands);
+            bands(minh, parts, 1, &mut min_bands);
+            let mut remaps: [PolarTask<'_, E>; MAX_PARTS] =
+                core::array::from_fn(|_| PolarTask::Clear(&mut []));
+            let mut first = 0;
+            for ((task, o), m) in remaps
+                .iter_mut()
+                .zip(obs_bands.iter_mut())
+                .zip(min_bands.iter_mut())
+                .take(b)
+            {
+                let l = o.len();
+                *task = PolarTask::Remap {
+                    lut,
+                    values,
+                    first,
+                    obs: core::mem::take(o),
+                    minh: core::mem::take(m),
+                };
+                first += l;
+            }
+            parallel.run_tasks(&mut remaps[..b]);
+        }
+        let mut clear_bands: [&mut [f32]; MAX_PARTS] = Default::default();
+        let b = bands(grid.plane(), parts, 2, &mut clear_bands);
+        let mut clears: [PolarTask<'_, E>; MAX_PARTS] =
+            core::array::from_fn(|_| PolarTask::Clear(&mut []));
+        for (task, band) in clears.iter_mut().zip(clear_bands.iter_mut()).take(b) {
+            *task = PolarTask::Clear(core::mem::take(band));
+        }
+        parallel.run_tasks(&mut clears[..b]);
+        self.touched = touched;
+        Ok(stats)
+    }
+}
