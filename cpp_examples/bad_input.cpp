@@ -5,6 +5,7 @@
 // (the project's models/: the fixture model and contract/, the files that break the contract).
 #include "common.hpp"
 
+#include <cstring>
 #include <iostream>
 #include <limits>
 
@@ -250,8 +251,25 @@ int main(int argc, char **argv) {
   expect(gridcore_mapper_compute(p1, bytes, 4, 16, 0, 4, 8, 12, &stats), GRIDCORE_STATUS_OK, "compute on a shared table after its free");
   expect(gridcore_mapper_compute(p2, bytes, 4, 16, 0, 4, 8, 12, &stats), GRIDCORE_STATUS_OK, "compute on the second mapper");
   expect(gridcore_mapper_layer_view(p2, 4, &view, &len), GRIDCORE_STATUS_OK, "view of polar min observed height");
+  // A scan in parts: 1-16 threads; the same layers as one thread.
+  expect(gridcore_mapper_compute_parallel(p2, bytes, 4, 16, 0, 4, 8, 12, 0, &stats), GRIDCORE_STATUS_INVALID_ARGUMENT,
+         "compute_parallel: 0 threads");
+  expect(gridcore_mapper_compute_parallel(p2, bytes, 4, 16, 0, 4, 8, 12, 17, &stats), GRIDCORE_STATUS_INVALID_ARGUMENT,
+         "compute_parallel: 17 threads");
+  expect(gridcore_mapper_compute_parallel(p2, bytes, 4, 12, 0, 4, 8, 12, 2, &stats), GRIDCORE_STATUS_INVALID_ARGUMENT,
+         "compute_parallel: stride smaller than the fields");
+  expect(gridcore_mapper_compute_parallel(p2, bytes, 4, 16, 0, 4, 8, 12, 3, &stats), GRIDCORE_STATUS_OK,
+         "compute_parallel: polar, 3 threads");
+  expect_true(stats.points == 4 && stats.used == 2, "compute_parallel: stats");
+  std::vector<float> one(GRIDCORE_LAYERS * GRIDCORE_CELLS), three(GRIDCORE_LAYERS * GRIDCORE_CELLS);
+  expect(gridcore_mapper_layers(p2, three.data(), three.size(), &n), GRIDCORE_STATUS_OK, "layers after 3 threads");
+  expect(gridcore_mapper_compute(p2, bytes, 4, 16, 0, 4, 8, 12, &stats), GRIDCORE_STATUS_OK, "compute: one thread");
+  expect(gridcore_mapper_layers(p2, one.data(), one.size(), &n), GRIDCORE_STATUS_OK, "layers after one thread");
+  expect_true(std::memcmp(one.data(), three.data(), one.size() * sizeof(float)) == 0, "3 threads give one thread's bits");
   gridcore_mapper_free(p1);
   gridcore_mapper_free(p2);
+  expect(gridcore_mapper_compute_parallel(p2, bytes, 4, 16, 0, 4, 8, 12, 2, &stats), GRIDCORE_STATUS_INVALID_HANDLE,
+         "compute_parallel: freed mapper");
   gridcore_mapper_free(b);
 
 #if defined(GRIDCORE_INFER)

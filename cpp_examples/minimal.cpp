@@ -1,8 +1,9 @@
 // minimal: a KITTI .bin scan -> the five layers through the C ABI.
-//   minimal SCAN.bin OUT_DIR [exact|polar] [--bench N]
+//   minimal SCAN.bin OUT_DIR [exact|polar] [--bench N] [--threads T]
 // Writes OUT_DIR/layers.npy (float32 (5, 501, 1001), as `semgrid layers`) and one PGM per
 // layer, and prints the stats. With --bench N, times N computations of the warm mapper and
-// prints a line in the format of `semgrid bench layers`.
+// prints a line in the format of `semgrid bench layers`. With --threads T (2-16) every scan
+// is computed in T parts on T threads (gridcore_mapper_compute_parallel): the same layers.
 #include "common.hpp"
 
 #include <algorithm>
@@ -19,8 +20,16 @@ int main(int argc, char **argv) {
     const std::string scan = argv[1], out = argv[2];
     const bool polar = argc > 3 && std::strcmp(argv[3], "polar") == 0;
     int reps = 0;
-    for (int i = 3; i + 1 < argc; ++i)
+    uint32_t threads = 1;
+    for (int i = 3; i + 1 < argc; ++i) {
       if (std::strcmp(argv[i], "--bench") == 0) reps = std::atoi(argv[i + 1]);
+      if (std::strcmp(argv[i], "--threads") == 0) threads = static_cast<uint32_t>(std::atoi(argv[i + 1]));
+    }
+    // One scan's layers, on one thread or split over `threads`.
+    auto compute = [&](gridcore_mapper *m, const uint8_t *b, size_t n, gridcore_stats *st) {
+      return threads > 1 ? gridcore_mapper_compute_parallel(m, b, n, 16, 0, 4, 8, 12, threads, st)
+                         : gridcore_mapper_compute(m, b, n, 16, 0, 4, 8, 12, st);
+    };
 
     const std::vector<float> pts = example::read_kitti(scan);
     const size_t count = pts.size() / 4;
@@ -29,7 +38,7 @@ int main(int argc, char **argv) {
 
     gridcore_stats stats{};
     const auto *bytes = reinterpret_cast<const uint8_t *>(pts.data());
-    example::check(gridcore_mapper_compute(mapper, bytes, count, 16, 0, 4, 8, 12, &stats), "compute");
+    example::check(compute(mapper, bytes, count, &stats), "compute");
     std::cout << scan << ": " << stats.points << " points, " << stats.used << " used, " << stats.outside_grid
               << " outside the grid, " << stats.skipped_non_finite << " skipped (not finite)\n";
 
@@ -49,7 +58,7 @@ int main(int argc, char **argv) {
       std::vector<double> ms;
       for (int r = 0; r < reps; ++r) {
         const auto t0 = std::chrono::steady_clock::now();
-        example::check(gridcore_mapper_compute(mapper, bytes, count, 16, 0, 4, 8, 12, nullptr), "compute");
+        example::check(compute(mapper, bytes, count, nullptr), "compute");
         ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
       }
       std::sort(ms.begin(), ms.end());

@@ -18,7 +18,8 @@
 //              image row 0 at +y (the vehicle's left; gridcore's row order), each class in its
 //              SemanticKITTI colour, and ~debug/segment_time_ms.
 // Parameters:  ~input_topic, ~output_prefix (default "grid"), ~mode ("exact" | "polar"),
-//              ~height_offset (metres, default 0); ~model (a contract-v1 .onnx, default none),
+//              ~height_offset (metres, default 0), ~threads (1-16, default 1: each cloud's
+//              layers computed in that many parts on as many threads, the same layers); ~model (a contract-v1 .onnx, default none),
 //              ~model_provider ("auto" | "cpu" | "cuda" | "tensorrt", default "auto"),
 //              ~model_threads (ONNX Runtime threads, default 0: all cores), ~require_gpu
 //              (default false: a GPU provider that cannot be used falls back to the CPU).
@@ -107,6 +108,13 @@ class Node {
     pnh.param<std::string>("output_prefix", prefix, "grid");
     pnh.param<std::string>("mode", mode, "exact");
     pnh.param<double>("height_offset", offset, 0.0);
+    int threads = 1;
+    pnh.param<int>("threads", threads, 1);
+    if (threads < 1 || threads > 16) {
+      ROS_WARN("~threads %d outside 1-16, using 1", threads);
+      threads = 1;
+    }
+    threads_ = static_cast<uint32_t>(threads);
     const uint32_t m = mode == "polar" ? GRIDCORE_MODE_POLAR : GRIDCORE_MODE_EXACT;
     if (mode != "exact" && mode != "polar") ROS_WARN("unknown ~mode '%s', using exact", mode.c_str());
     if (gridcore_mapper_new(m, static_cast<float>(offset), &mapper_) != GRIDCORE_STATUS_OK) {
@@ -123,8 +131,9 @@ class Node {
     pnh.param<std::string>("model", model, "");
     if (!model.empty()) load_model(nh, pnh, model, prefix);
     sub_ = nh.subscribe(input, 2, &Node::on_cloud, this);
-    ROS_INFO("gridcore %s: %s -> %s/*, mode %s, height offset %.2f m%s%s", gridcore_version(), input.c_str(),
-             prefix.c_str(), mode.c_str(), offset, model.empty() ? "" : ", model ", model.c_str());
+    ROS_INFO("gridcore %s: %s -> %s/*, mode %s, height offset %.2f m, %u thread(s)%s%s", gridcore_version(),
+             input.c_str(), prefix.c_str(), mode.c_str(), offset, threads_, model.empty() ? "" : ", model ",
+             model.c_str());
   }
   ~Node() {
 #if defined(GRIDCORE_INFER)
@@ -235,9 +244,13 @@ class Node {
     publish_time(1, ms_since(start));
     const auto layers_start = std::chrono::steady_clock::now();
     gridcore_stats stats{};
+    const uint8_t *data = layout.count == 0 ? nullptr : points;
     const gridcore_status s =
-        gridcore_mapper_compute(mapper_, layout.count == 0 ? nullptr : points, layout.count, layout.point_step,
-                                layout.offsets[0], layout.offsets[1], layout.offsets[2], layout.offsets[3], &stats);
+        threads_ > 1 ? gridcore_mapper_compute_parallel(mapper_, data, layout.count, layout.point_step, layout.offsets[0],
+                                                        layout.offsets[1], layout.offsets[2], layout.offsets[3], threads_,
+                                                        &stats)
+                     : gridcore_mapper_compute(mapper_, data, layout.count, layout.point_step, layout.offsets[0],
+                                               layout.offsets[1], layout.offsets[2], layout.offsets[3], &stats);
     if (s != GRIDCORE_STATUS_OK) {
       char text[128];
       size_t n = 0;
@@ -283,6 +296,7 @@ class Node {
   }
 
   gridcore_mapper *mapper_ = nullptr;
+  uint32_t threads_ = 1;
 #if defined(GRIDCORE_INFER)
   gridcore_segmenter *segmenter_ = nullptr;
   std::vector<uint8_t> classes_;

@@ -302,6 +302,27 @@ gridcore_status gridcore_mapper_compute(gridcore_mapper *mapper,
                                         gridcore_stats *out_stats);
 
 /*
+ As `gridcore_mapper_compute`, with the scan split into `threads` parts (1 to 16) computed
+ on as many threads (the calling one and `threads - 1` started for the call): the same
+ layers, bit for bit. The first call with a thread count allocates the parts' planes (8 MB
+ per part beyond the first in exact mode, 4.6 MB in polar mode), kept for later calls.
+ `threads = 1` is `gridcore_mapper_compute`.
+
+ # Safety
+ As `gridcore_mapper_compute`.
+ */
+gridcore_status gridcore_mapper_compute_parallel(gridcore_mapper *mapper,
+                                                 const uint8_t *points,
+                                                 size_t count,
+                                                 size_t stride,
+                                                 size_t x_offset,
+                                                 size_t y_offset,
+                                                 size_t z_offset,
+                                                 size_t intensity_offset,
+                                                 uint32_t threads,
+                                                 gridcore_stats *out_stats);
+
+/*
  Copies layer `layer` (0-4) of the last scan into `out` (`len` floats, at least
  `GRIDCORE_CELLS`), row-major; `*out_n` gets the number of floats written.
 

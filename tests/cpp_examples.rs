@@ -275,7 +275,7 @@ fn the_ros_nodes_cloud_check_refuses_malformed_clouds_under_asan() {
 }
 
 #[test]
-fn minimal_equals_semgrid_layers_in_both_modes_under_asan() {
+fn minimal_equals_semgrid_layers_in_both_modes_and_on_threads_under_asan() {
     let Some(b) = built() else { return };
     for (mode, expected) in [("exact", &b.expected), ("polar", &b.expected_polar)] {
         let out = tempfile::tempdir().unwrap();
@@ -287,6 +287,18 @@ fn minimal_equals_semgrid_layers_in_both_modes_under_asan() {
             "minimal (ASan + UBSan)",
         );
         same_layers(out.path(), expected);
+        // The scan in 2 and 3 parts on as many threads: the same layers.
+        for threads in ["2", "3"] {
+            let split = tempfile::tempdir().unwrap();
+            run(
+                Command::new(b.asan.join("minimal"))
+                    .arg(&b.scan)
+                    .arg(split.path())
+                    .args([mode, "--threads", threads]),
+                "minimal --threads (ASan + UBSan)",
+            );
+            same_layers(split.path(), expected);
+        }
         for layer in ["intensity", "observability"] {
             let pgm = std::fs::read(out.path().join(format!("{layer}.pgm"))).unwrap();
             assert!(pgm.starts_with(b"P5\n1001 501\n255\n") && pgm.len() == 16 + 501 * 1001);
@@ -496,6 +508,27 @@ fn ros1_node_publishes_the_layers_and_the_predicted_grid_of_each_cloud() {
             .spawn()
             .unwrap()
     };
+    // The launch file hands its arguments to the node's parameters (no master needed).
+    let mut dump = Command::new("roslaunch");
+    dump.args([
+        "--dump-params",
+        "gridcore_ros",
+        "gridcore_node.launch",
+        "threads:=2",
+        "mode:=polar",
+        "model:=/models/m.onnx",
+        "model_provider:=cpu",
+    ]);
+    env(&mut dump);
+    let params = run(&mut dump, "roslaunch --dump-params");
+    for want in [
+        "/gridcore/threads: 2",
+        "/gridcore/mode: polar",
+        "/gridcore/model: /models/m.onnx",
+        "/gridcore/model_provider: cpu",
+    ] {
+        assert!(params.contains(want), "{want} not in:\n{params}");
+    }
     // The port is unique to this test, so the pattern matches only its own master.
     let mut group = Group(Vec::new(), vec![format!("rosmaster --core -p {port} ")]);
     let mut roscore = Command::new("roscore");
@@ -514,6 +547,7 @@ fn ros1_node_publishes_the_layers_and_the_predicted_grid_of_each_cloud() {
         "_input_topic:=points",
         "_mode:=exact",
         "_output_prefix:=grid",
+        "_threads:=2",
         "__name:=gridcore",
     ]);
     // With the segmenter: the demo model on 2 CPU threads, as `semgrid predict` ran it.

@@ -174,6 +174,39 @@ struct MapperState {
     mapper: GridMapper<Box<[f32]>, Box<[u32]>>,
     polar: Option<Polar>,
     last: gridcore_stats,
+    /// Dense planes of the parts beyond the first of `gridcore_mapper_compute_parallel`.
+    extra: Vec<f32>,
+}
+
+/// Runs each phase's tasks on up to `threads` scoped threads (the calling one among them),
+/// each taking the next task not yet taken.
+struct ScopedThreads {
+    threads: usize,
+}
+
+impl gridcore::Parallel for ScopedThreads {
+    fn run_tasks<T: gridcore::Task>(&self, tasks: &mut [T]) {
+        let queue = Mutex::new(tasks.iter_mut());
+        let work = || loop {
+            let next = lock(&queue).next();
+            match next {
+                Some(t) => t.run(),
+                None => break,
+            }
+        };
+        let helpers = self.threads.min(tasks_len_hint(&queue)).saturating_sub(1);
+        std::thread::scope(|s| {
+            for _ in 0..helpers {
+                s.spawn(work);
+            }
+            work();
+        });
+    }
+}
+
+/// How many tasks are left in the queue.
+fn tasks_len_hint<I: ExactSizeIterator>(queue: &Mutex<I>) -> usize {
+    lock(queue).len()
 }
 
 /// Runs `body`, turning a panic into `GRIDCORE_STATUS_PANIC`: the one panic boundary of every
@@ -392,6 +425,7 @@ fn new_mapper(
         mapper,
         polar,
         last: gridcore_stats::default(),
+        extra: Vec::new(),
     }));
     // SAFETY: the callers checked out non-null.
     unsafe { *out = handle };
@@ -525,21 +559,99 @@ pub unsafe extern "C" fn gridcore_mapper_compute(
             Some((lut, grid)) => m.mapper.compute_polar(&pts, lut, grid),
             None => m.mapper.compute_exact(&pts),
         };
-        let stats = match stats {
-            Ok(s) => s,
+        // SAFETY: the caller's promise on out_stats.
+        unsafe { record(m, stats, out_stats) }
+    })
+}
+
+/// Keeps a scan's statistics in the mapper and copies them to `out_stats` (if not NULL).
+///
+/// # Safety
+/// `out_stats` NULL or writable.
+unsafe fn record(
+    m: &mut MapperState,
+    stats: Result<gridcore::ScanStats, gridcore::Error>,
+    out_stats: *mut gridcore_stats,
+) -> gridcore_status {
+    let stats = match stats {
+        Ok(s) => s,
+        Err(e) => return e.into(),
+    };
+    m.last = gridcore_stats {
+        points: stats.points,
+        used: stats.used,
+        skipped_non_finite: stats.skipped_non_finite,
+        outside_grid: stats.outside_grid,
+    };
+    if !out_stats.is_null() {
+        // SAFETY: checked non-null; the caller promises it is writable.
+        unsafe { *out_stats = m.last };
+    }
+    gridcore_status::Ok
+}
+
+/// As `gridcore_mapper_compute`, with the scan split into `threads` parts (1 to 16) computed
+/// on as many threads (the calling one and `threads - 1` started for the call): the same
+/// layers, bit for bit. The first call with a thread count allocates the parts' planes (8 MB
+/// per part beyond the first in exact mode, 4.6 MB in polar mode), kept for later calls.
+/// `threads = 1` is `gridcore_mapper_compute`.
+///
+/// # Safety
+/// As `gridcore_mapper_compute`.
+#[no_mangle]
+pub unsafe extern "C" fn gridcore_mapper_compute_parallel(
+    mapper: *mut gridcore_mapper,
+    points: *const u8,
+    count: usize,
+    stride: usize,
+    x_offset: usize,
+    y_offset: usize,
+    z_offset: usize,
+    intensity_offset: usize,
+    threads: u32,
+    out_stats: *mut gridcore_stats,
+) -> gridcore_status {
+    ffi_boundary!({
+        non_null!(mapper);
+        let object = live!(MAPPERS, mapper);
+        let parts = threads as usize;
+        if parts == 0 || parts > gridcore::MAX_PARTS {
+            return gridcore_status::InvalidArgument;
+        }
+        let layout = [stride, x_offset, y_offset, z_offset, intensity_offset];
+        // SAFETY: the caller's promise on `points`.
+        let pts = match unsafe { strided(points, count, layout) } {
+            Ok(p) => p,
+            Err(s) => return s,
+        };
+        let mut guard = lock(&object);
+        let m = &mut *guard;
+        let (mode, config) = match &m.polar {
+            Some((lut, _)) => (gridcore::Mode::Polar, lut.config()),
+            None => (gridcore::Mode::Exact, PolarConfig::default()),
+        };
+        let need = match gridcore::parallel_extra_len(mode, parts, config) {
+            Ok(n) => n,
             Err(e) => return e.into(),
         };
-        m.last = gridcore_stats {
-            points: stats.points,
-            used: stats.used,
-            skipped_non_finite: stats.skipped_non_finite,
-            outside_grid: stats.outside_grid,
-        };
-        if !out_stats.is_null() {
-            // SAFETY: checked non-null; caller promises it is writable.
-            unsafe { *out_stats = m.last };
+        if m.extra.len() < need {
+            if m.extra.try_reserve_exact(need - m.extra.len()).is_err() {
+                return gridcore_status::OutOfMemory;
+            }
+            m.extra.resize(need, 0.0);
         }
-        gridcore_status::Ok
+        let run = ScopedThreads { threads: parts };
+        let stats = match &mut m.polar {
+            Some((lut, grid)) => {
+                m.mapper
+                    .compute_polar_parallel(&pts, lut, grid, &mut m.extra, parts, &run)
+            }
+            None => m
+                .mapper
+                .compute_exact_parallel(&pts, &mut m.extra, parts, &run),
+        };
+        // SAFETY: the caller's promise on out_stats.
+        unsafe { record(m, stats, out_stats) }
     })
 }
 
