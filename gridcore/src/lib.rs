@@ -37,9 +37,11 @@
 //! With the `alloc` feature, `new_boxed` constructors ([`GridMapper::new_boxed`],
 //! [`PolarLut::new_boxed`], [`PolarGrid::new_boxed`], [`ClassCounts::new_boxed`]) take the
 //! storage from the heap, reporting allocation failure as [`Error::OutOfMemory`].
+//! The `std` feature (for hosted targets; implies `alloc`) uses std's square root instead of
+//! libm's in polar mode: the same results, but no legacy-SSE instruction inside AVX code.
 //!
 //! Minimum supported Rust version: 1.87 (nalgebra 0.34 needs it); tested with 1.95.
-#![cfg_attr(not(test), no_std)]
+#![cfg_attr(not(any(test, feature = "std")), no_std)]
 #![forbid(unsafe_code)]
 #![deny(missing_docs)]
 

@@ -86,6 +86,23 @@ impl PolarConfig {
     }
 }
 
+/// The square root of `x`, correctly rounded (IEEE 754) either way: with the `std` feature the
+/// compiler's own instruction, encoded for the build's target; without it libm's. (libm's x86
+/// `sqrtf` is inline assembly in the legacy SSE encoding, so in a build for AVX,
+/// `-C target-cpu=native`, every call paid an SSE/AVX transition: polar mode took 27 ms
+/// instead of 9.5 ms.)
+#[inline(always)]
+fn sqrtf(x: f32) -> f32 {
+    #[cfg(feature = "std")]
+    {
+        x.sqrt()
+    }
+    #[cfg(not(feature = "std"))]
+    {
+        libm::sqrtf(x)
+    }
+}
+
 /// Azimuth of `(x, y)` in turns, `[0, 1]`, 0 at -x, counter-clockwise; a polynomial atan2
 /// (max error ~1e-5 rad), much cheaper than libm's and used alike for scans and the table.
 #[inline(always)]
@@ -266,7 +283,7 @@ impl CellScratch {
             let y = (y1 - (i as f64 + 0.5) * step) as f32;
             for k in 0..s {
                 let x = (x0 + (k as f64 + 0.5) * step) as f32;
-                let r = libm::sqrtf(x * x + y * y);
+                let r = sqrtf(x * x + y * y);
                 if r <= 0.0 {
                     continue;
                 }
@@ -514,7 +531,7 @@ pub(crate) fn add_ray_to(
     y: f32,
     z: f32,
 ) {
-    let r = libm::sqrtf(x * x + y * y);
+    let r = sqrtf(x * x + y * y);
     // r is finite and non-negative here; zero means no xy extent.
     if r <= 0.0 {
         return;
