@@ -591,3 +591,21 @@ pub(crate) fn remap_cells<E: AsRef<[u32]>>(
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn std_and_libm_square_roots_give_the_same_bits() {
+        // The `std` feature swaps libm's sqrtf for std's: both must be correctly rounded. Every
+        // 97th f32 bit pattern of the non-negative finite range, and the edges.
+        let mut bits = 0u32;
+        while bits < 0x7f80_0000 {
+            let x = f32::from_bits(bits);
+            assert_eq!(x.sqrt().to_bits(), libm::sqrtf(x).to_bits(), "sqrt({x:e})");
+            bits += 97;
+        }
+        for x in [0.0f32, -0.0, f32::MIN_POSITIVE, f32::MAX, 1.0, 2.0, 1e-45] {
+            assert_eq!(x.sqrt().to_bits(), libm::sqrtf(x).to_bits(), "sqrt({x:e})");
+        }
+    }
+}
