@@ -314,25 +314,24 @@ impl<'a> Sparse<'a> {
         };
         let first = *count == 0;
         *count = count.saturating_add(1);
-        let (int_plane, rest) = self.planes.split_at_mut(CELLS);
-        let (min_plane, max_plane) = rest.split_at_mut(CELLS);
+        let (int_plane, rest) = self.planes.split_at_mut(CELLS.min(self.planes.len()));
+        let (min_plane, max_plane) = rest.split_at_mut(CELLS.min(rest.len()));
         if let (Some(s), Some(lo), Some(hi)) = (
             int_plane.get_mut(i),
             min_plane.get_mut(i),
             max_plane.get_mut(i),
         ) {
-            if first {
-                *s = intensity;
-                *lo = h;
-                *hi = h;
-                if let Some(t) = self.touched.get_mut(self.n_touched) {
-                    *t = i as u32;
-                    self.n_touched += 1;
-                }
-            } else {
-                *s += intensity;
-                *lo = lo.min(h);
-                *hi = hi.max(h);
+            // Without a branch on `first` (which cells repeat is data, not predictable): an
+            // untouched cell holds NaN, which min and max pass over; the sum takes the first
+            // intensity as it is (adding it to 0 would turn a -0.0 into +0.0).
+            let sum = *s + intensity;
+            *s = if first { intensity } else { sum };
+            *lo = lo.min(h);
+            *hi = hi.max(h);
+            // The cell's index is always written, and kept by advancing only on a first point.
+            if let Some(t) = self.touched.get_mut(self.n_touched) {
+                *t = i as u32;
+                self.n_touched += usize::from(first);
             }
         }
     }
