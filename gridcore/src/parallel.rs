@@ -183,33 +183,82 @@ pub(crate) fn exact_ray(obs: &mut [f32], minh: &mut [f32], offset: f64, x: f32, 
     });
 }
 
+/// How a merge combines values.
+#[derive(Clone, Copy)]
+enum Merge {
+    /// Observability: counts summed.
+    Sum,
+    /// Min observed height: the minimum.
+    Min,
+    /// A polar bin plane's ray ends: counts summed, slopes the minimum.
+    RayEnds,
+}
+
 /// Phase 2: one band of the other runs' planes merged into the first run's.
 struct MergeTask<'a> {
-    /// The band of the first run's planes: exact observability (or a polar bin plane's band).
+    /// The band of the first run's plane.
     dst: &'a mut [f32],
-    /// Exact: the band of min observed height; polar: empty.
-    dst_min: &'a mut [f32],
-    /// The same band of each other run's planes (`srcs[..n]`).
-    srcs: [(&'a [f32], &'a [f32]); MAX_PARTS],
+    /// The same band of each other run's plane (`srcs[..n]`).
+    srcs: [&'a [f32]; MAX_PARTS],
     n: usize,
-    polar: bool,
+    op: Merge,
+}
+
+impl Default for MergeTask<'_> {
+    fn default() -> Self {
+        Self {
+            dst: &mut [],
+            srcs: [&[]; MAX_PARTS],
+            n: 0,
+            op: Merge::Sum,
+        }
+    }
 }
 
 impl Task for MergeTask<'_> {
     fn run(&mut self) {
-        for &(a, b) in self.srcs.iter().take(self.n) {
-            if self.polar {
-                merge_bins(self.dst, a);
-            } else {
-                for (d, &s) in self.dst.iter_mut().zip(a) {
-                    *d += s;
+        for &src in self.srcs.iter().take(self.n) {
+            match self.op {
+                Merge::Sum => {
+                    for (d, &s) in self.dst.iter_mut().zip(src) {
+                        *d += s;
+                    }
                 }
-                for (d, &s) in self.dst_min.iter_mut().zip(b) {
-                    *d = d.min(s);
+                Merge::Min => {
+                    for (d, &s) in self.dst.iter_mut().zip(src) {
+                        *d = d.min(s);
+                    }
                 }
+                Merge::RayEnds => merge_bins(self.dst, src),
             }
         }
     }
+}
+
+/// Fills `out` with the tasks that merge `srcs` (planes as long as `dst`) into `dst` by `op`,
+/// in `parts` bands of whole multiples of `align` values; returns how many it filled.
+fn merge_tasks<'a>(
+    dst: &'a mut [f32],
+    srcs: &[&'a [f32]],
+    parts: usize,
+    align: usize,
+    op: Merge,
+    out: &mut [MergeTask<'a>],
+) -> usize {
+    let mut dsts: [&mut [f32]; MAX_PARTS] = Default::default();
+    let b = bands(dst, parts, align, &mut dsts).min(out.len());
+    let mut start = 0;
+    for (task, d) in out.iter_mut().zip(dsts.iter_mut()).take(b) {
+        let len = d.len();
+        for (slot, src) in task.srcs.iter_mut().zip(srcs) {
+            *slot = src.get(start..start + len).unwrap_or(&[]);
+        }
+        task.n = srcs.len().min(MAX_PARTS);
+        task.op = op;
+        task.dst = core::mem::take(d);
+        start += len;
+    }
+    b
 }
 
 /// Phase 3 (polar): the remap of one band of cells, or the clearing of one band of bins.
@@ -337,46 +386,21 @@ where
             return Err(Error::InvalidConfig);
         };
         // Phase 2: the other runs' planes into the first, band by band.
-        let mut srcs: [(&[f32], &[f32]); MAX_PARTS] = [(&[], &[]); MAX_PARTS];
+        let mut obs_srcs: [&[f32]; MAX_PARTS] = [&[]; MAX_PARTS];
+        let mut min_srcs: [&[f32]; MAX_PARTS] = [&[]; MAX_PARTS];
         let mut m = 0;
         for task in it.take(parts - 1) {
             if let ScanTask::ExactRays { obs, minh, .. } = task {
-                srcs[m] = (obs, minh);
+                (obs_srcs[m], min_srcs[m]) = (obs, minh);
                 m += 1;
             }
         }
         if m > 0 {
-            let mut obs_bands: [&mut [f32]; MAX_PARTS] = Default::default();
-            let mut min_bands: [&mut [f32]; MAX_PARTS] = Default::default();
-            let b = bands(obs, parts, 1, &mut obs_bands);
-            bands(minh, parts, 1, &mut min_bands);
-            let mut merges: [MergeTask<'_>; MAX_PARTS] = core::array::from_fn(|_| MergeTask {
-                dst: &mut [],
-                dst_min: &mut [],
-                srcs: [(&[], &[]); MAX_PARTS],
-                n: 0,
-                polar: false,
-            });
-            let mut start = 0;
-            for ((task, o), mn) in merges
-                .iter_mut()
-                .zip(obs_bands.iter_mut())
-                .zip(min_bands.iter_mut())
-                .take(b)
-            {
-                let len = o.len();
-                for (slot, src) in task.srcs.iter_mut().zip(srcs.iter().take(m)) {
-                    *slot = (
-                        src.0.get(start..start + len).unwrap_or(&[]),
-                        src.1.get(start..start + len).unwrap_or(&[]),
-                    );
-                }
-                task.dst = core::mem::take(o);
-                task.dst_min = core::mem::take(mn);
-                task.n = m;
-                start += len;
-            }
-            parallel.run_tasks(&mut merges[..b]);
+            let mut merges: [MergeTask<'_>; 2 * MAX_PARTS] = Default::default();
+            let b = merge_tasks(obs, &obs_srcs[..m], parts, 1, Merge::Sum, &mut merges);
+            let (_, rest) = merges.split_at_mut(b);
+            let c = merge_tasks(minh, &min_srcs[..m], parts, 1, Merge::Min, rest);
+            parallel.run_tasks(&mut merges[..b + c]);
         }
         self.touched = sparse.finish();
         Ok(stats)
@@ -476,25 +500,8 @@ where
                 }
             }
             if m > 0 {
-                let mut main_bands: [&mut [f32]; MAX_PARTS] = Default::default();
-                let b = bands(main, parts, 2, &mut main_bands);
-                let mut merges: [MergeTask<'_>; MAX_PARTS] = core::array::from_fn(|_| MergeTask {
-                    dst: &mut [],
-                    dst_min: &mut [],
-                    srcs: [(&[], &[]); MAX_PARTS],
-                    n: 0,
-                    polar: true,
-                });
-                let mut start = 0;
-                for (task, band) in merges.iter_mut().zip(main_bands.iter_mut()).take(b) {
-                    let l = band.len();
-                    for (slot, src) in task.srcs.iter_mut().zip(srcs.iter().take(m)) {
-                        *slot = (src.get(start..start + l).unwrap_or(&[]), &[]);
-                    }
-                    task.dst = core::mem::take(band);
-                    task.n = m;
-                    start += l;
-                }
+                let mut merges: [MergeTask<'_>; MAX_PARTS] = Default::default();
+                let b = merge_tasks(main, &srcs[..m], parts, 2, Merge::RayEnds, &mut merges);
                 parallel.run_tasks(&mut merges[..b]);
             }
             sparse

@@ -186,6 +186,7 @@ struct ScopedThreads {
 
 impl gridcore::Parallel for ScopedThreads {
     fn run_tasks<T: gridcore::Task>(&self, tasks: &mut [T]) {
+        let helpers = self.threads.min(tasks.len()).saturating_sub(1);
         let queue = Mutex::new(tasks.iter_mut());
         let work = || loop {
             let next = lock(&queue).next();
@@ -194,7 +195,6 @@ impl gridcore::Parallel for ScopedThreads {
                 None => break,
             }
         };
-        let helpers = self.threads.min(tasks_len_hint(&queue)).saturating_sub(1);
         std::thread::scope(|s| {
             for _ in 0..helpers {
                 s.spawn(work);
@@ -202,11 +202,6 @@ impl gridcore::Parallel for ScopedThreads {
             work();
         });
     }
-}
-
-/// How many tasks are left in the queue.
-fn tasks_len_hint<I: ExactSizeIterator>(queue: &Mutex<I>) -> usize {
-    lock(queue).len()
 }
 
 /// Runs `body`, turning a panic into `GRIDCORE_STATUS_PANIC`: the one panic boundary of every
