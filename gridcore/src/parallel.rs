@@ -325,7 +325,7 @@ where
     /// Computes all five layers of `points` with exact ray casting, as
     /// [`GridMapper::compute_exact`] does and with the same bits, in `parts` parts (1 to
     /// [`MAX_PARTS`]) run by `parallel`. `extra` holds at least
-    /// [`parallel_extra_len`]`(Mode::Exact, parts, _)` values (8 MB per part beyond the first).
+    /// [`parallel_extra_len`]`(Mode::Exact, parts, _)` values (4 MB per part beyond the first).
     pub fn compute_exact_parallel<P: Parallel>(
         &mut self,
         points: &StridedPoints<'_>,

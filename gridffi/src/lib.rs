@@ -587,7 +587,7 @@ unsafe fn record(
 
 /// As `gridcore_mapper_compute`, with the scan split into `threads` parts (1 to 16) computed
 /// on as many threads (the calling one and `threads - 1` started for the call): the same
-/// layers, bit for bit. The first call with a thread count allocates the parts' planes (8 MB
+/// layers, bit for bit. The first call with a thread count allocates the parts' planes (4 MB
 /// per part beyond the first in exact mode, 4.6 MB in polar mode), kept for later calls.
 /// `threads = 1` is `gridcore_mapper_compute`.
 ///
