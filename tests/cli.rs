@@ -267,24 +267,55 @@ fn bench_prints_its_figure_last() {
     let t = tempfile::tempdir().unwrap();
     let seq = simulate(&t.path().join("sim"), 1, 4);
     let scan = seq.join("velodyne/000000.bin");
-    for mode in ["exact", "polar"] {
-        let out = ok(&["bench", "layers", s(&scan), "--mode", mode, "--reps", "3"]);
-        let last = out.trim().lines().last().unwrap();
-        let words: Vec<&str> = last.split(' ').collect();
-        assert_eq!(words[0], "layers");
-        assert_eq!(words[1], format!("mode={mode}"));
-        assert!(
-            words[2].starts_with("points=") && words[2][7..].parse::<usize>().unwrap() > 100_000
-        );
-        for (w, key) in words[3..].iter().zip(["median_ms=", "min_ms=", "max_ms="]) {
+    // The three timing figures of a last line, all positive.
+    let figures = |last: &str, words: &[&str]| {
+        assert_eq!(words.len(), 3, "{last}");
+        for (w, key) in words.iter().zip(["median_ms=", "min_ms=", "max_ms="]) {
             let v: f64 = w
                 .strip_prefix(key)
                 .unwrap_or_else(|| panic!("{last}"))
                 .parse()
                 .unwrap();
-            assert!(v > 0.0);
+            assert!(v > 0.0, "{last}");
+        }
+    };
+    for mode in ["exact", "polar"] {
+        for threads in ["1", "2"] {
+            let out = ok(&[
+                "bench",
+                "layers",
+                s(&scan),
+                "--mode",
+                mode,
+                "--reps",
+                "3",
+                "--threads",
+                threads,
+            ]);
+            assert!(out.contains(&format!("threads: {threads} (")), "{out}");
+            let last = out.trim().lines().last().unwrap();
+            let words: Vec<&str> = last.split(' ').collect();
+            assert_eq!(words[0], "layers");
+            assert_eq!(words[1], format!("mode={mode}"));
+            assert!(
+                words[2].starts_with("points=")
+                    && words[2][7..].parse::<usize>().unwrap() > 100_000
+            );
+            figures(last, &words[3..]);
         }
     }
+    // Out of 1-16: refused by the argument parser, naming the range.
+    let o = semgrid(&["bench", "layers", s(&scan), "--threads", "17"]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("1..=16"), "{err}");
+    let out = ok(&["bench", "floor", s(&scan), "--reps", "3"]);
+    let last = out.trim().lines().last().unwrap();
+    let words: Vec<&str> = last.split(' ').collect();
+    assert!(
+        words[0] == "floor" && words[1].starts_with("points="),
+        "{last}"
+    );
+    figures(last, &words[2..]);
     let acc = ok(&["bench", "accuracy", s(&scan)]);
     assert!(acc.contains("obs_l1="), "{acc}");
 }
