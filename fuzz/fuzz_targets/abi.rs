@@ -1,6 +1,7 @@
 //! The C ABI with arbitrary arguments over valid memory: every call returns a status (never a
 //! crash or a panic escaping), and what the status promises holds. Covers both modes (polar
-//! through a shared table), `_layer`, `_layers`, `_layer_view`, `_stats`, the label encoder,
+//! through a shared table), `_compute_parallel` (the same statistics, and now and then the same
+//! layers, as one thread), `_layer`, `_layers`, `_layer_view`, `_stats`, the label encoder,
 //! status messages and handle lifetimes. The handles and output buffers are made once and
 //! reused by every input. What touches whole grids (a scan, 2-10 MB copies, encoding 500 k
 //! cells) runs now and then (`now_and_then!` in `common.rs`), so that most inputs exercise the
@@ -32,6 +33,7 @@ struct Case {
     message_len: u8,
     new_mode: u32,
     height_offset: f32,
+    threads: u8,
 }
 
 struct Fixture {
@@ -146,6 +148,83 @@ fuzz_target!(|c: Case| {
         }
         gridcore_status::InvalidArgument => assert!(!layout_ok || !grids),
         other => panic!("compute returned {other:?}"),
+    }
+
+    // The same scan in parts (threads are started per phase, so now and then): the same
+    // statistics; with `grids`, the same layers too.
+    if now_and_then!(64) {
+        // 0 and 17 are refused; 1-6 keep the parts' planes (4-4.6 MB each, cleared per call)
+        // small enough for the fuzzer's pace.
+        let threads = match c.threads % 8 {
+            7 => 17,
+            k => u32::from(k),
+        };
+        let valid = (1..=16).contains(&threads);
+        let whole = GRIDCORE_LAYERS as usize * GRIDCORE_CELLS;
+        let mut n = 0usize;
+        if grids && s == gridcore_status::Ok {
+            // SAFETY: out holds 6 grids of floats.
+            let c1 = unsafe { gridcore_mapper_layers(m, f.out.as_mut_ptr(), whole, &mut n) };
+            assert_eq!(c1, gridcore_status::Ok);
+        }
+        let mut split = gridcore_stats::default();
+        // SAFETY: as for `_compute` above; split is writable.
+        let p = unsafe {
+            gridcore_mapper_compute_parallel(
+                m,
+                c.data.as_ptr(),
+                count,
+                stride,
+                x,
+                y,
+                z,
+                i,
+                threads,
+                &mut split,
+            )
+        };
+        match p {
+            gridcore_status::Ok => {
+                assert!(valid && layout_ok);
+                if s == gridcore_status::Ok {
+                    assert_eq!(
+                        (split.used, split.outside_grid, split.skipped_non_finite),
+                        (stats.used, stats.outside_grid, stats.skipped_non_finite)
+                    );
+                }
+                if grids && s == gridcore_status::Ok {
+                    let (first, second) = f.out.split_at_mut(whole);
+                    let second = &mut second[..GRIDCORE_CELLS];
+                    // One layer at a time into the spare grid, compared as bytes.
+                    for layer in 0..GRIDCORE_LAYERS {
+                        // SAFETY: second holds one grid of floats.
+                        let r = unsafe {
+                            gridcore_mapper_layer(
+                                m,
+                                layer,
+                                second.as_mut_ptr(),
+                                GRIDCORE_CELLS,
+                                &mut n,
+                            )
+                        };
+                        assert_eq!(r, gridcore_status::Ok);
+                        let start = layer as usize * GRIDCORE_CELLS;
+                        let want = &first[start..start + GRIDCORE_CELLS];
+                        let bytes = |v: &[f32]| {
+                            v.iter()
+                                .flat_map(|x| x.to_bits().to_ne_bytes())
+                                .collect::<Vec<u8>>()
+                        };
+                        assert!(
+                            bytes(want) == bytes(second),
+                            "layer {layer} differs in parts"
+                        );
+                    }
+                }
+            }
+            gridcore_status::InvalidArgument => assert!(!valid || !layout_ok),
+            other => panic!("compute_parallel returned {other:?}"),
+        }
     }
 
     // One layer, all layers and a view, each into buffers of arbitrary length.
