@@ -290,9 +290,11 @@ impl<E: AsRef<[u32]> + Sync> Task for PolarTask<'_, E> {
 
 /// The mapper's storage for one scan in parts.
 struct Setup<'a> {
-    planes: Planes<'a>,
+    /// The sparse layers, over the previous scan's touched cells.
+    sparse: Sparse<'a>,
+    obs: &'a mut [f32],
+    minh: &'a mut [f32],
     extra: &'a mut [f32],
-    parts: usize,
     offset: f64,
 }
 
@@ -313,11 +315,18 @@ where
         let extra = extra.get_mut(..need).ok_or(Error::BufferTooShort)?;
         // `+ 0.0` turns a -0.0 offset into +0.0 (see the module documentation).
         let offset = f64::from(self.config().height_offset_m) + 0.0;
-        let planes = split(&mut self.layers, &mut self.scratch)?;
+        let touched = self.touched;
+        let Planes {
+            sparse,
+            obs,
+            minh,
+            scratch,
+        } = split(&mut self.layers, &mut self.scratch)?;
         Ok(Setup {
-            planes,
+            sparse: Sparse::new(sparse, scratch, touched, offset),
+            obs,
+            minh,
             extra,
-            parts,
             offset,
         })
     }
@@ -334,22 +343,15 @@ where
         parallel: &P,
     ) -> Result<ScanStats, Error> {
         let need = parallel_extra_len(Mode::Exact, parts, PolarConfig::default())?;
-        let touched = self.touched;
         let Setup {
-            planes,
-            extra,
-            parts,
-            offset,
-        } = self.setup(extra, parts, need)?;
-        let Planes {
             sparse,
             obs,
             minh,
-            scratch,
-        } = planes;
+            extra,
+            offset,
+        } = self.setup(extra, parts, need)?;
         obs.fill(0.0);
         minh.fill(f32::NAN);
-        let sparse = Sparse::new(sparse, scratch, touched, offset);
         let mut extras = extra.chunks_exact_mut(2 * CELLS);
         let mut tasks: [ScanTask<'_>; MAX_PARTS + 1] = core::array::from_fn(|_| ScanTask::Done);
         tasks[0] = ScanTask::Sparse {
@@ -432,21 +434,14 @@ where
         lut.check_storage()?;
         grid.check_storage()?;
         let need = parallel_extra_len(Mode::Polar, parts, config)?;
-        let touched = self.touched;
         let height_offset = self.config().height_offset_m + 0.0;
         let Setup {
-            planes,
-            extra,
-            parts,
-            offset,
-        } = self.setup(extra, parts, need)?;
-        let Planes {
             sparse,
             obs,
             minh,
-            scratch,
-        } = planes;
-        let sparse = Sparse::new(sparse, scratch, touched, offset);
+            extra,
+            ..
+        } = self.setup(extra, parts, need)?;
         let range_bins = grid.range_bins();
         let len = plane_len(&config);
         let stats;
