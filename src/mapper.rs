@@ -128,7 +128,7 @@ impl Mapper {
         let (polar_grid, lut) = match &self.polar {
             Some((lut, _)) => (
                 PolarGrid::<Box<[f32]>>::required_len(lut.config()).unwrap_or(0) * 4,
-                (gridcore::CELLS + 1 + lut.entries()) * 4,
+                lut.storage_len() * 4,
             ),
             None => (0, 0),
         };

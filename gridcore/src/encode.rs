@@ -5,9 +5,9 @@
 //! A cell's class is `argmax_k w_k * n[cell][k]` with the weights of [`CLASS_WEIGHTS`], ties going
 //! to the lower class id; a cell with no labelled point is [`UNLABELED`].
 
-use crate::geometry::{cell_of, CELLS};
+use crate::geometry::{grid_coords, CELLS, COLS, ROWS};
 use crate::labels::{LabelMap, CLASSES, CLASS_WEIGHTS, UNLABELED};
-use crate::points::StridedPoints;
+use crate::points::{PointChunk, StridedPoints, CHUNK};
 use crate::Error;
 use nalgebra::Isometry3;
 
@@ -120,8 +120,10 @@ impl<B: AsRef<[u16]> + AsMut<[u16]>> ClassCounts<B> {
         }
         let mut stats = CountStats::default();
         // Only x and y of a moved point matter: the top two rows of the rigid transform, taken
-        // from the isometry once rather than rotating each point by its quaternion.
-        let rows = transform.map(|t| {
+        // from the isometry once rather than rotating each point by its quaternion. Without a
+        // transform, the identity's rows give every finite point its own x and y (at most a
+        // -0.0 turns +0.0, which lies in the same cell).
+        let [a, b] = transform.map_or([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0]], |t| {
             let m = t.to_homogeneous();
             [
                 [m[(0, 0)], m[(0, 1)], m[(0, 2)], m[(0, 3)]],
@@ -129,38 +131,56 @@ impl<B: AsRef<[u16]> + AsMut<[u16]>> ClassCounts<B> {
             ]
         });
         let counts = self.counts_mut();
-        for (p, &label) in points.iter().zip(labels) {
-            let class = map.class_of(label);
-            let moving = LabelMap::is_moving(label);
-            let wanted = class != UNLABELED
-                && match select {
-                    Select::All => true,
-                    Select::Static => !moving,
-                    Select::Moving => moving,
+        // By chunks, in two passes (see `PointChunk`): every point's counter, then the
+        // increments.
+        let mut counter = [0u32; CHUNK];
+        let mut label = [0u32; CHUNK];
+        let (want_static, want_moving) = match select {
+            Select::All => (true, true),
+            Select::Static => (true, false),
+            Select::Moving => (false, true),
+        };
+        PointChunk::new().for_each(points, |c, start| {
+            let labels = labels.get(start..).unwrap_or(&[]);
+            for (l, &v) in label.iter_mut().zip(labels) {
+                *l = v;
+            }
+            let (mut wanted, mut counted) = (0, 0);
+            for (k, (counter, &label)) in counter.iter_mut().zip(label.iter()).enumerate() {
+                let class = map.class_of(label);
+                let selected = if LabelMap::is_moving(label) {
+                    want_moving
+                } else {
+                    want_static
                 };
-            // The layers' rule for which points count (`Point::is_finite`), so that no cell gets a
-            // label that every layer shows as empty.
-            if !(wanted && p.is_finite()) {
-                stats.skipped += 1;
-                continue;
+                // The layers' rule for which points count (`Point::is_finite`), so that no cell
+                // gets a label that every layer shows as empty.
+                let ok = (class != UNLABELED) & selected & c.finite(k) & (k < c.len);
+                let (px, py, pz) = (c.x[k], c.y[k], c.z[k]);
+                let x = a[0] * px + a[1] * py + a[2] * pz + a[3];
+                let y = b[0] * px + b[1] * py + b[2] * pz + b[3];
+                // `cell_of`, without a branch.
+                let (u, v) = grid_coords(f64::from(x), f64::from(y));
+                let within = (u >= 0.0) & (u < COLS as f64) & (v >= 0.0) & (v < ROWS as f64);
+                // Below CLASS_COUNTS_LEN when `within` (the i32 casts are exact then).
+                let cell = (v as i32).wrapping_mul(COLS as i32).wrapping_add(u as i32);
+                let at = (cell as u32)
+                    .wrapping_mul(CLASSES as u32)
+                    .wrapping_add(u32::from(class));
+                // Past every counter for a point not counted.
+                *counter = if ok & within { at } else { u32::MAX };
+                wanted += usize::from(ok);
+                counted += usize::from(ok & within);
             }
-            let (x, y) = match &rows {
-                Some([a, b]) => (
-                    a[0] * p.x + a[1] * p.y + a[2] * p.z + a[3],
-                    b[0] * p.x + b[1] * p.y + b[2] * p.z + b[3],
-                ),
-                None => (p.x, p.y),
-            };
-            match cell_of(x, y) {
-                Some(c) => {
-                    if let Some(n) = counts.get_mut(c.linear() * CLASSES + usize::from(class)) {
-                        *n = n.saturating_add(1);
-                    }
-                    stats.counted += 1;
+            stats.skipped += c.len - wanted;
+            stats.counted += counted;
+            stats.outside_grid += wanted - counted;
+            for &i in counter.iter().take(c.len) {
+                if let Some(n) = counts.get_mut(i as usize) {
+                    *n = n.saturating_add(1);
                 }
-                None => stats.outside_grid += 1,
             }
-        }
+        });
         Ok(stats)
     }
 

@@ -40,7 +40,7 @@
 //! The `std` feature (for hosted targets; implies `alloc`) uses std's square root instead of
 //! libm's in polar mode: the same results, but no legacy-SSE instruction inside AVX code.
 //!
-//! Minimum supported Rust version: 1.87 (nalgebra 0.34 needs it); tested with 1.95.
+//! Minimum supported Rust version: 1.88 (`slice::as_chunks`); tested with 1.95.
 #![cfg_attr(not(any(test, feature = "std")), no_std)]
 #![forbid(unsafe_code)]
 #![deny(missing_docs)]

@@ -1,10 +1,10 @@
 //! The reusable grid mapper: computes the five layers of one scan after another into storage
 //! it was given once, allocating nothing.
 
-use crate::geometry::{cell_of, CELLS};
+use crate::geometry::{grid_coords, CELLS, COLS, ROWS};
 use crate::layers::{GridLayers, Layer, ScanStats, LAYERS_LEN};
 use crate::parallel::exact_ray;
-use crate::points::StridedPoints;
+use crate::points::{PointChunk, StridedPoints, CHUNK};
 use crate::polar::{PolarGrid, PolarLut};
 use crate::Error;
 
@@ -138,7 +138,8 @@ where
         minh.fill(f32::NAN);
         let mut sp = Sparse::new(sparse, scratch, self.touched, offset);
         sp.reset();
-        let stats = sp.bin(points, |x, y, z| exact_ray(obs, minh, offset, x, y, z));
+        let stats = sp.bin(points);
+        Sparse::rays(points, |x, y, z| exact_ray(obs, minh, offset, x, y, z));
         self.touched = sp.finish();
         Ok(stats)
     }
@@ -170,8 +171,9 @@ where
         } = split(&mut self.layers, &mut self.scratch)?;
         let mut sp = Sparse::new(sparse, scratch, self.touched, offset);
         sp.reset();
-        let stats = sp.bin(points, |x, y, z| grid.add_ray(x, y, z));
+        let stats = sp.bin(points);
         self.touched = sp.finish();
+        grid.add_rays(points);
         grid.finish(self.config.height_offset_m + 0.0);
         grid.remap(lut, obs, minh);
         Ok(stats)
@@ -279,36 +281,51 @@ impl<'a> Sparse<'a> {
         self.n_touched = 0;
     }
 
-    /// Bins every finite point and hands each one's ray to `ray(x, y, z)`.
-    pub(crate) fn bin(
-        &mut self,
-        points: &StridedPoints<'_>,
-        mut ray: impl FnMut(f32, f32, f32),
-    ) -> ScanStats {
+    /// Bins every finite point: by [`PointChunk`]s, in two passes, every point's cell and
+    /// height, then the additions.
+    pub(crate) fn bin(&mut self, points: &StridedPoints<'_>) -> ScanStats {
         let mut stats = ScanStats {
             points: points.len(),
             ..ScanStats::default()
         };
-        for p in points.iter() {
-            if !p.is_finite() {
-                stats.skipped_non_finite += 1;
-                continue;
+        let mut cell = [0u32; CHUNK];
+        let mut height = [0.0f32; CHUNK];
+        let offset = self.offset;
+        PointChunk::new().for_each(points, |c, _| {
+            let (mut finite, mut inside) = (0, 0);
+            for (k, (cell, height)) in cell.iter_mut().zip(height.iter_mut()).enumerate() {
+                // `cell_of`, without a branch.
+                let (u, v) = grid_coords(f64::from(c.x[k]), f64::from(c.y[k]));
+                let within = (u >= 0.0) & (u < COLS as f64) & (v >= 0.0) & (v < ROWS as f64);
+                let ok = c.finite(k);
+                // In bounds when `within`: below CELLS, which fits a u32.
+                let at = (v as u32).wrapping_mul(COLS as u32).wrapping_add(u as u32);
+                // No cell for a point that is not finite or lies outside: past the last.
+                *cell = if ok & within { at } else { u32::MAX };
+                *height = (offset + f64::from(c.z[k])) as f32;
+                finite += usize::from(ok & (k < c.len));
+                inside += usize::from(ok & within & (k < c.len));
             }
-            match cell_of(p.x, p.y) {
-                Some(c) => {
-                    stats.used += 1;
-                    self.add(c.linear(), p.z, p.intensity);
-                }
-                None => stats.outside_grid += 1,
+            stats.skipped_non_finite += c.len - finite;
+            stats.used += inside;
+            stats.outside_grid += finite - inside;
+            let points = cell.iter().zip(height.iter()).zip(c.intensity.iter());
+            for ((&i, &h), &intensity) in points.take(c.len) {
+                self.add(i as usize, h, intensity);
             }
-            ray(p.x, p.y, p.z);
-        }
+        });
         stats
     }
 
+    /// Rays for the finite points of `points`, in order.
+    pub(crate) fn rays(points: &StridedPoints<'_>, mut ray: impl FnMut(f32, f32, f32)) {
+        for p in points.iter().filter(|p| p.is_finite()) {
+            ray(p.x, p.y, p.z);
+        }
+    }
+
     #[inline(always)]
-    fn add(&mut self, i: usize, z: f32, intensity: f32) {
-        let h = (self.offset + f64::from(z)) as f32;
+    fn add(&mut self, i: usize, h: f32, intensity: f32) {
         let Some(count) = self.counts.get_mut(i) else {
             return;
         };

@@ -26,7 +26,7 @@ use crate::layers::ScanStats;
 use crate::mapper::{split, GridMapper, Planes, Sparse};
 use crate::points::StridedPoints;
 use crate::polar::{
-    add_ray_to, clear_bins, merge_bins, remap_cells, PolarConfig, PolarGrid, PolarLut,
+    add_rays_to, clear_bins, merge_bins, remap_cells, PolarConfig, PolarGrid, PolarLut, BLOCK_CELLS,
 };
 use crate::{Error, Mode};
 
@@ -132,7 +132,7 @@ impl Task for ScanTask<'_> {
                 stats,
             } => {
                 sparse.reset();
-                *stats = sparse.bin(points, |_, _, _| {});
+                *stats = sparse.bin(points);
             }
             ScanTask::ExactRays {
                 points,
@@ -146,9 +146,7 @@ impl Task for ScanTask<'_> {
                     minh.fill(f32::NAN);
                 }
                 let offset = *offset;
-                for p in points.iter().filter(|p| p.is_finite()) {
-                    exact_ray(obs, minh, offset, p.x, p.y, p.z);
-                }
+                Sparse::rays(points, |x, y, z| exact_ray(obs, minh, offset, x, y, z));
             }
             ScanTask::PolarRays {
                 points,
@@ -160,9 +158,7 @@ impl Task for ScanTask<'_> {
                 if *clear {
                     clear_bins(bins);
                 }
-                for p in points.iter().filter(|p| p.is_finite()) {
-                    add_ray_to(bins, config, *range_bins, p.x, p.y, p.z);
-                }
+                add_rays_to(bins, config, *range_bins, points);
             }
             ScanTask::Done => {}
         }
@@ -266,7 +262,7 @@ enum PolarTask<'a, E> {
     Remap {
         lut: &'a PolarLut<E>,
         values: &'a [f32],
-        first: usize,
+        first_block: usize,
         obs: &'a mut [f32],
         minh: &'a mut [f32],
     },
@@ -279,10 +275,10 @@ impl<E: AsRef<[u32]> + Sync> Task for PolarTask<'_, E> {
             PolarTask::Remap {
                 lut,
                 values,
-                first,
+                first_block,
                 obs,
                 minh,
-            } => remap_cells(lut, values, *first, obs, minh),
+            } => remap_cells(lut, values, *first_block, obs, minh),
             PolarTask::Clear(bins) => clear_bins(bins),
         }
     }
@@ -508,11 +504,12 @@ where
         {
             let mut obs_bands: [&mut [f32]; MAX_PARTS] = Default::default();
             let mut min_bands: [&mut [f32]; MAX_PARTS] = Default::default();
-            let b = bands(obs, parts, 1, &mut obs_bands);
-            bands(minh, parts, 1, &mut min_bands);
+            // Bands of whole table blocks.
+            let b = bands(obs, parts, BLOCK_CELLS, &mut obs_bands);
+            bands(minh, parts, BLOCK_CELLS, &mut min_bands);
             let mut remaps: [PolarTask<'_, E>; MAX_PARTS] =
                 core::array::from_fn(|_| PolarTask::Clear(&mut []));
-            let mut first = 0;
+            let mut first_block = 0;
             for ((task, o), m) in remaps
                 .iter_mut()
                 .zip(obs_bands.iter_mut())
@@ -523,11 +520,11 @@ where
                 *task = PolarTask::Remap {
                     lut,
                     values,
-                    first,
+                    first_block,
                     obs: core::mem::take(o),
                     minh: core::mem::take(m),
                 };
-                first += l;
+                first_block += l / BLOCK_CELLS;
             }
             parallel.run_tasks(&mut remaps[..b]);
         }

@@ -205,6 +205,76 @@ impl<'a> StridedPoints<'a> {
     }
 }
 
+/// Points per [`PointChunk`].
+pub(crate) const CHUNK: usize = 64;
+
+/// Up to [`CHUNK`] points copied out of a [`StridedPoints`], one array per field: the loops
+/// that then compute every point's cell or bin have no reads of strided bytes and no writes but
+/// their own, so the compiler vectorises them, and the long arithmetic of one point overlaps
+/// that of the next instead of waiting behind the previous point's read-modify-write of a
+/// plane (consecutive points of a ring often share a cell or bin).
+pub(crate) struct PointChunk {
+    pub(crate) x: [f32; CHUNK],
+    pub(crate) y: [f32; CHUNK],
+    pub(crate) z: [f32; CHUNK],
+    pub(crate) intensity: [f32; CHUNK],
+    /// Number of points held.
+    pub(crate) len: usize,
+}
+
+impl PointChunk {
+    pub(crate) fn new() -> Self {
+        Self {
+            x: [0.0; CHUNK],
+            y: [0.0; CHUNK],
+            z: [0.0; CHUNK],
+            intensity: [0.0; CHUNK],
+            len: 0,
+        }
+    }
+
+    /// Calls `f(chunk, index of its first point)` with the points of `points` in order,
+    /// [`CHUNK`] at a time (the last chunk may hold fewer).
+    #[inline(always)]
+    pub(crate) fn for_each(&mut self, points: &StridedPoints<'_>, mut f: impl FnMut(&Self, usize)) {
+        let l = points.layout;
+        // Record by record (`chunks`, not `chunks_exact`: the last record may end after its last
+        // field); `stride >= 4` after `check`, `max` only keeps `chunks` from panicking.
+        let mut records = points.data.chunks(l.stride.max(1)).take(points.count);
+        let mut start = 0;
+        loop {
+            let fields = self
+                .x
+                .iter_mut()
+                .zip(self.y.iter_mut())
+                .zip(self.z.iter_mut().zip(self.intensity.iter_mut()));
+            let mut n = 0;
+            // The fields first: `zip` takes no record once they run out.
+            for (((x, y), (z, i)), rec) in fields.zip(records.by_ref()) {
+                *x = read_f32(rec, l.x);
+                *y = read_f32(rec, l.y);
+                *z = read_f32(rec, l.z);
+                *i = read_f32(rec, l.intensity);
+                n += 1;
+            }
+            if n == 0 {
+                break;
+            }
+            self.len = n;
+            f(self, start);
+            start += n;
+        }
+    }
+
+    /// Whether point `k` is finite (see [`Point::is_finite`]), for every `k` below [`CHUNK`].
+    #[inline(always)]
+    pub(crate) fn finite(&self, k: usize) -> bool {
+        // `&` rather than `&&`: no branch in the vectorised loops.
+        let f = |a: &[f32; CHUNK]| a.get(k).is_some_and(|v| v.is_finite());
+        f(&self.x) & f(&self.y) & f(&self.z) & f(&self.intensity)
+    }
+}
+
 #[inline(always)]
 fn read_f32(rec: &[u8], off: usize) -> f32 {
     match rec.get(off..off + 4) {

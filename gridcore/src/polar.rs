@@ -17,12 +17,14 @@
 //! (NaN where the rounded count is 0).
 
 use crate::geometry::{CellIndex, CELLS, CELL_SIZE_M, X_MIN_M, Y_MAX_M};
+use crate::points::{PointChunk, StridedPoints, CHUNK};
 use crate::Error;
 
 /// Bits of a packed table entry that hold the polar bin index.
 const BIN_BITS: u32 = 22;
 /// Bits of a packed table entry that hold the quantised weight.
 const WEIGHT_BITS: u32 = 32 - BIN_BITS;
+const BIN_MASK: u32 = (1 << BIN_BITS) - 1;
 const WEIGHT_MASK: u32 = (1 << WEIGHT_BITS) - 1;
 /// A quantised weight `q` stands for `q / WEIGHT_SCALE`; weights are clamped to `[0, 4)`.
 const WEIGHT_SCALE: f64 = (1u32 << (WEIGHT_BITS - 2)) as f64;
@@ -137,9 +139,17 @@ fn polar_bin(cfg: &PolarConfig, range_bins: usize, x: f32, y: f32, r: f32) -> (u
 /// The polar-to-cartesian lookup table, built once into caller-provided storage and shared
 /// read-only by any number of [`PolarGrid`]s of the same configuration.
 ///
-/// Storage: `u32` values, `CELLS + 1` cell offsets followed by the packed entries (polar bin in
-/// the low 22 bits, quantised weight in the high 10); [`PolarLut::required_len`] gives the
-/// length (about 2.08 M values, 8.3 MB, for the default configuration).
+/// Storage: `u32` values. Cells go in blocks of [`BLOCK_CELLS`] consecutive cells (row-major
+/// order; the last block of the grid has 5 cells and 3 unused lanes). First come
+/// `BLOCKS + 1` block offsets and the number of real entries, then the blocks' packed entries
+/// (polar bin in the low 22 bits, quantised weight in the high 10). A block of depth `d` (the
+/// largest entry count among its cells) holds `d` slots of [`BLOCK_CELLS`] entries: slot `k`
+/// holds the `k`-th entry of each of its cells, lane by lane. A cell with fewer than `d`
+/// entries repeats its last one with weight 0 (which changes neither its sum nor its minimum;
+/// a cell without entries takes bin 0 with weight 0), so the remap reads every block without a
+/// branch on the varying entry counts, and adds each cell's entries in the same order as a
+/// plain per-cell list would. [`PolarLut::required_len`] gives the length (about 2.14 M
+/// values, 8.6 MB, for the default configuration: 1.32 slots per entry).
 #[derive(Debug)]
 pub struct PolarLut<E> {
     buf: E,
@@ -155,14 +165,13 @@ impl<E: AsRef<[u32]>> PolarLut<E> {
         if config == PolarConfig::default() {
             return Ok(DEFAULT_LUT_LEN);
         }
-        Ok(CELLS + 1 + count_entries(config))
+        Ok(HEADER_LEN + count_slots(config))
     }
 
     /// Fails with [`Error::BufferTooShort`] when the storage (whose `AsRef` may change after
     /// `build`) no longer holds the offsets and every entry.
     pub(crate) fn check_storage(&self) -> Result<(), Error> {
-        let need = (CELLS + 1).saturating_add(self.entries());
-        if self.buf.as_ref().len() < need {
+        if self.buf.as_ref().len() < self.storage_len() {
             return Err(Error::BufferTooShort);
         }
         Ok(())
@@ -173,9 +182,16 @@ impl<E: AsRef<[u32]>> PolarLut<E> {
         self.config
     }
 
-    /// Number of `(bin, weight)` entries.
+    /// Number of `u32` values the table uses (header and slots): [`DEFAULT_LUT_LEN`] for the
+    /// default configuration.
+    pub fn storage_len(&self) -> usize {
+        let slots = self.buf.as_ref().get(BLOCKS).map_or(0, |&n| n as usize);
+        HEADER_LEN.saturating_add(slots)
+    }
+
+    /// Number of `(bin, weight)` entries (not counting the padding of the blocks).
     pub fn entries(&self) -> usize {
-        self.buf.as_ref().get(CELLS).map_or(0, |&n| n as usize)
+        self.buf.as_ref().get(BLOCKS + 1).map_or(0, |&n| n as usize)
     }
 
     /// Gives back the storage.
@@ -183,10 +199,11 @@ impl<E: AsRef<[u32]>> PolarLut<E> {
         self.buf
     }
 
-    fn offsets_and_entries(&self) -> (&[u32], &[u32]) {
+    /// The block offsets (`BLOCKS + 1`) and the slots.
+    fn offsets_and_slots(&self) -> (&[u32], &[u32]) {
         let b = self.buf.as_ref();
-        let (o, e) = b.split_at((CELLS + 1).min(b.len()));
-        (o, e)
+        let (head, slots) = b.split_at(HEADER_LEN.min(b.len()));
+        (head.get(..BLOCKS + 1).unwrap_or(&[]), slots)
     }
 }
 
@@ -196,33 +213,51 @@ impl<E: AsRef<[u32]> + AsMut<[u32]>> PolarLut<E> {
     pub fn build(mut buf: E, config: PolarConfig) -> Result<Self, Error> {
         config.check()?;
         let b = buf.as_mut();
-        if b.len() < CELLS + 1 {
+        if b.len() < HEADER_LEN {
             return Err(Error::BufferTooShort);
         }
-        let (offsets, entries) = b.split_at_mut(CELLS + 1);
+        let (head, slots) = b.split_at_mut(HEADER_LEN);
         let mut scratch = CellScratch::new();
         let mut n = 0usize;
-        for (cell, offset) in offsets.iter_mut().take(CELLS).enumerate() {
+        let mut entries = 0usize;
+        for (block, offset) in head.iter_mut().take(BLOCKS).enumerate() {
             *offset = u32::try_from(n).map_err(|_| Error::InvalidConfig)?;
-            let k = scratch.sample(&config, cell);
-            let dst = entries.get_mut(n..n + k).ok_or(Error::BufferTooShort)?;
-            scratch.write_entries(dst);
-            n += k;
+            let dst = slots.get_mut(n..).ok_or(Error::BufferTooShort)?;
+            let depth = scratch.write_block(&config, block, dst)?;
+            entries += scratch.block_entries;
+            n += depth * BLOCK_CELLS;
         }
-        offsets[CELLS] = u32::try_from(n).map_err(|_| Error::InvalidConfig)?;
+        head[BLOCKS] = u32::try_from(n).map_err(|_| Error::InvalidConfig)?;
+        head[BLOCKS + 1] = u32::try_from(entries).map_err(|_| Error::InvalidConfig)?;
         Ok(Self { buf, config })
     }
 }
 
-/// Length of the lookup table of the default [`PolarConfig`] in `u32` values (offsets and
-/// entries), known without sampling; a test samples it again.
-pub const DEFAULT_LUT_LEN: usize = CELLS + 1 + DEFAULT_LUT_ENTRIES;
-const DEFAULT_LUT_ENTRIES: usize = 1_575_299;
+/// Cells per block of the lookup table (lanes of the remap).
+pub const BLOCK_CELLS: usize = 8;
+/// Number of blocks of the lookup table.
+const BLOCKS: usize = CELLS.div_ceil(BLOCK_CELLS);
+/// `u32` values before the table's slots: block offsets and the entry count.
+const HEADER_LEN: usize = BLOCKS + 2;
 
-/// Number of table entries for `config` (a checked configuration), by sampling every cell.
-fn count_entries(config: PolarConfig) -> usize {
+/// Length of the lookup table of the default [`PolarConfig`] in `u32` values (header and
+/// slots), known without sampling; a test samples it again.
+pub const DEFAULT_LUT_LEN: usize = HEADER_LEN + DEFAULT_LUT_SLOTS;
+const DEFAULT_LUT_SLOTS: usize = 2_075_344;
+
+/// Number of table slots (entries with the blocks' padding) for `config` (a checked
+/// configuration), by sampling every cell.
+fn count_slots(config: PolarConfig) -> usize {
     let mut scratch = CellScratch::new();
-    (0..CELLS).map(|cell| scratch.sample(&config, cell)).sum()
+    let mut slots = 0;
+    for block in 0..BLOCKS {
+        let depth = (0..BLOCK_CELLS)
+            .map(|l| scratch.sample(&config, block * BLOCK_CELLS + l))
+            .max()
+            .unwrap_or(0);
+        slots += depth * BLOCK_CELLS;
+    }
+    slots
 }
 
 /// Per-cell sampling state of the table builder (on the stack, no allocation).
@@ -231,6 +266,8 @@ struct CellScratch {
     sums: [f32; MAX_BINS_PER_CELL],
     len: usize,
     samples: usize,
+    /// Entries of the last block [`CellScratch::write_block`] wrote.
+    block_entries: usize,
 }
 
 impl CellScratch {
@@ -240,6 +277,7 @@ impl CellScratch {
             sums: [0.0; MAX_BINS_PER_CELL],
             len: 0,
             samples: 1,
+            block_entries: 0,
         }
     }
 
@@ -315,12 +353,49 @@ impl CellScratch {
         }
     }
 
-    fn write_entries(&self, dst: &mut [u32]) {
-        let inv = 1.0 / self.samples as f64;
-        for (d, (&bin, &sum)) in dst.iter_mut().zip(self.bins.iter().zip(self.sums.iter())) {
-            let w = (f64::from(sum) * inv * WEIGHT_SCALE + 0.5) as u32;
-            *d = (bin & ((1 << BIN_BITS) - 1)) | (w.min(WEIGHT_MASK) << BIN_BITS);
+    /// Samples the cells of `block` and writes them into `dst` (which starts at the block's
+    /// first slot), lane by lane, then pads every lane to the block's depth; returns the depth.
+    fn write_block(
+        &mut self,
+        cfg: &PolarConfig,
+        block: usize,
+        dst: &mut [u32],
+    ) -> Result<usize, Error> {
+        let mut counts = [0usize; BLOCK_CELLS];
+        self.block_entries = 0;
+        for (lane, count) in counts.iter_mut().enumerate() {
+            // Past the grid's last cell `sample` finds no entry.
+            let k = self.sample(cfg, block * BLOCK_CELLS + lane);
+            let inv = 1.0 / self.samples as f64;
+            for (e, (&bin, &sum)) in self.bins.iter().zip(self.sums.iter()).take(k).enumerate() {
+                let w = (f64::from(sum) * inv * WEIGHT_SCALE + 0.5) as u32;
+                let slot = dst
+                    .get_mut(e * BLOCK_CELLS + lane)
+                    .ok_or(Error::BufferTooShort)?;
+                *slot = (bin & BIN_MASK) | (w.min(WEIGHT_MASK) << BIN_BITS);
+            }
+            *count = k;
+            self.block_entries += k;
         }
+        let depth = counts.iter().copied().max().unwrap_or(0);
+        let block = dst
+            .get_mut(..depth * BLOCK_CELLS)
+            .ok_or(Error::BufferTooShort)?;
+        for (lane, &count) in counts.iter().enumerate() {
+            // The lane's last bin with weight 0, or bin 0 for a lane without entries.
+            let pad = count
+                .checked_sub(1)
+                .and_then(|e| block.get(e * BLOCK_CELLS + lane))
+                .map_or(0, |&p| p & BIN_MASK);
+            for slot in block
+                .iter_mut()
+                .skip(count * BLOCK_CELLS + lane)
+                .step_by(BLOCK_CELLS)
+            {
+                *slot = pad;
+            }
+        }
+        Ok(depth)
     }
 }
 
@@ -341,7 +416,7 @@ pub struct PolarGrid<B> {
 /// Views of a polar grid's storage.
 ///
 /// The bin plane holds one of two things, by phase of the scan. While rays are added
-/// ([`PolarGrid::add_ray`]) each bin holds its *ray ends*: `(rays ending here, steepest slope
+/// ([`PolarGrid::add_rays`]) each bin holds its *ray ends*: `(rays ending here, steepest slope
 /// z / r among them)`. [`PolarGrid::finish`] turns them, in place, into *bin values*: `(weight
 /// factor: passing rays x azimuth factor x range factor, lowest passing height [m])`, which
 /// [`PolarGrid::remap`] reads and [`PolarGrid::clear`] resets to empty ray ends.
@@ -449,11 +524,10 @@ impl<B: AsRef<[f32]> + AsMut<[f32]>> PolarGrid<B> {
         self.range_bins
     }
 
-    /// Adds the ray to `(x, y, z)`, all finite.
-    #[inline(always)]
-    pub(crate) fn add_ray(&mut self, x: f32, y: f32, z: f32) {
+    /// Adds the rays of the finite points of `points`.
+    pub(crate) fn add_rays(&mut self, points: &StridedPoints<'_>) {
         let (cfg, range_bins) = (self.config, self.range_bins);
-        add_ray_to(self.parts().bins, &cfg, range_bins, x, y, z);
+        add_rays_to(self.parts().bins, &cfg, range_bins, points);
     }
 
     /// Turns "rays ending in bin" into the bin's weight factor (passing rays times the bin's
@@ -521,28 +595,47 @@ pub(crate) fn clear_bins(bins: &mut [f32]) {
     }
 }
 
-/// Adds the ray to `(x, y, z)` (all finite) to the ray ends of `bins`, a plane of `cfg`.
-#[inline(always)]
-pub(crate) fn add_ray_to(
+/// Adds the rays of the finite points of `points` to the ray ends of `bins`, a plane of `cfg`.
+///
+/// By [`PointChunk`]s, in two passes: every point's bin and slope, then the additions.
+pub(crate) fn add_rays_to(
     bins: &mut [f32],
     cfg: &PolarConfig,
     range_bins: usize,
-    x: f32,
-    y: f32,
-    z: f32,
+    points: &StridedPoints<'_>,
 ) {
-    let r = sqrtf(x * x + y * y);
-    // r is finite and non-negative here; zero means no xy extent.
-    if r <= 0.0 {
-        return;
-    }
-    let (a, j) = polar_bin(cfg, range_bins, x, y, r);
-    let i = 2 * (j * cfg.azimuth_bins as usize + a);
-    let slope = z / r;
-    if let Some([count, steepest]) = bins.get_mut(i..i + 2) {
-        *count += 1.0;
-        *steepest = steepest.min(slope);
-    }
+    let mut index = [0u32; CHUNK];
+    let mut slope = [0.0f32; CHUNK];
+    let azimuth_bins = cfg.azimuth_bins as f32;
+    // All fit an i32: `check` keeps the plane's bins below 2^22.
+    let last_azimuth = cfg.azimuth_bins as i32 - 1;
+    let last_range = range_bins as i32;
+    let stride = cfg.azimuth_bins as i32;
+    PointChunk::new().for_each(points, |c, _| {
+        for (k, (i, s)) in index.iter_mut().zip(slope.iter_mut()).enumerate() {
+            let (x, y) = (c.x[k], c.y[k]);
+            let r = sqrtf(x * x + y * y);
+            // The bin of `polar_bin`, in i32 (the float casts saturate alike).
+            let a = ((azimuth_turns(x, y) * azimuth_bins) as i32).min(last_azimuth);
+            let j = ((r / cfg.range_bin_m) as i32).min(last_range);
+            let bin = (j * stride + a) as u32;
+            // No ray for a point that is not finite or has no xy extent: an index past any
+            // plane.
+            *i = if c.finite(k) & (r > 0.0) {
+                bin
+            } else {
+                u32::MAX
+            };
+            *s = c.z[k] / r;
+        }
+        for (&i, &s) in index.iter().zip(slope.iter()).take(c.len) {
+            let i = 2 * i as usize;
+            if let Some([count, steepest]) = bins.get_mut(i..i.wrapping_add(2)) {
+                *count += 1.0;
+                *steepest = steepest.min(s);
+            }
+        }
+    });
 }
 
 /// Adds the ray ends of `src` into `dst` (two parts of planes that start at the same bin):
@@ -555,45 +648,120 @@ pub(crate) fn merge_bins(dst: &mut [f32], src: &[f32]) {
     }
 }
 
-/// Remaps cells `first..first + observability.len()` from the bin values `values` (after
-/// [`PolarGrid::finish`]) through `lut` into the two planes' parts.
+/// Remaps the cells from block `first_block` on (cell `first_block * BLOCK_CELLS`, for
+/// `observability.len()` cells) from the bin values `values` (after [`PolarGrid::finish`])
+/// through `lut` into the two planes' parts.
+///
+/// Every block is gathered lane by lane over its slots, without a branch: the compiler turns
+/// the lanes into vector gathers where the target has them (AVX2, AVX-512).
 pub(crate) fn remap_cells<E: AsRef<[u32]>>(
     lut: &PolarLut<E>,
     values: &[f32],
-    first: usize,
+    first_block: usize,
     observability: &mut [f32],
     min_observed: &mut [f32],
 ) {
-    {
-        let (offsets, entries) = lut.offsets_and_entries();
-        let offsets = offsets.get(first..).unwrap_or(&[]);
-        let cells = observability.iter_mut().zip(min_observed.iter_mut());
-        let mut start = offsets.first().map_or(0, |&o| o as usize);
-        for ((obs, minh), end) in cells.zip(offsets.iter().skip(1)) {
-            let end = *end as usize;
-            let mut acc = 0.0f32;
-            let mut low = f32::NAN;
-            for &p in entries.get(start..end).unwrap_or(&[]) {
-                let i = 2 * (p & ((1 << BIN_BITS) - 1)) as usize;
-                let w = (p >> BIN_BITS) as f32;
-                if let Some(&[weight, lowest_height]) = values.get(i..i + 2) {
-                    acc += w * weight;
-                    low = low.min(lowest_height);
-                }
+    let (offsets, slots) = lut.offsets_and_slots();
+    let offsets = offsets.get(first_block..).unwrap_or(&[]);
+    let (values, _) = values.as_chunks::<2>();
+    // Clamping a bin to the plane keeps the gathers free of bounds checks; only a table of
+    // another configuration (refused before) could hold a bin past the plane.
+    let Some(last) = values.len().checked_sub(1) else {
+        return;
+    };
+    let blocks = observability
+        .chunks_mut(BLOCK_CELLS)
+        .zip(min_observed.chunks_mut(BLOCK_CELLS));
+    for ((obs, minh), ends) in blocks.zip(offsets.windows(2)) {
+        let block = slots.get(ends[0] as usize..ends[1] as usize).unwrap_or(&[]);
+        let (block, _) = block.as_chunks::<BLOCK_CELLS>();
+        let mut acc = [0.0f32; BLOCK_CELLS];
+        let mut low = [f32::NAN; BLOCK_CELLS];
+        for slot in block {
+            for lane in 0..BLOCK_CELLS {
+                let p = slot[lane];
+                let [weight, lowest_height] = values[((p & BIN_MASK) as usize).min(last)];
+                acc[lane] += (p >> BIN_BITS) as f32 * weight;
+                low[lane] = low[lane].min(lowest_height);
             }
+        }
+        let cells = obs.iter_mut().zip(minh.iter_mut());
+        for ((obs, minh), (&acc, &low)) in cells.zip(acc.iter().zip(low.iter())) {
             // The exact layer counts whole rays: round the estimate to one. A cell estimated at
             // no ray has no observed height either.
             // (acc >= 0 and far below 2^31: a signed cast is exact and cheap.)
-            let rays = (acc + 0.5) as i32 as f32;
-            *obs = rays;
+            *obs = (acc + 0.5) as i32 as f32;
             *minh = if acc >= 0.5 { low } else { f32::NAN };
-            start = end;
         }
     }
 }
 
 #[cfg(test)]
 mod tests {
+    use super::*;
+    use std::vec;
+
+    #[test]
+    fn the_blocked_remap_equals_a_plain_per_cell_remap() {
+        // A coarse configuration keeps the table small; the bin values are made up, with NaN
+        // heights and heights below every real one where a wrong padding would pick them up.
+        let cfg = PolarConfig {
+            azimuth_bins: 64,
+            range_bin_m: 1.0,
+        };
+        let lut = PolarLut::build(
+            vec![0u32; PolarLut::<&[u32]>::required_len(cfg).unwrap()],
+            cfg,
+        )
+        .unwrap();
+        let bins = cfg.bins();
+        let mut values = vec![0.0f32; 2 * bins];
+        for (k, v) in values.chunks_exact_mut(2).enumerate() {
+            let h = (k * 7919 % 1000) as f32 / 100.0 - 5.0;
+            v[0] = (k % 13) as f32 * 0.37;
+            v[1] = match k % 5 {
+                0 => f32::NAN,
+                1 => -1000.0 - k as f32,
+                _ => h,
+            };
+        }
+        // Bin 0 (the padding of cells without entries) lowest of all.
+        values[1] = -1e6;
+        let mut obs = vec![0.0f32; CELLS];
+        let mut minh = vec![0.0f32; CELLS];
+        remap_cells(&lut, &values, 0, &mut obs, &mut minh);
+        // The reference: every cell's entries as sampled, in order, one cell at a time.
+        let mut scratch = CellScratch::new();
+        let mut padded = 0;
+        for cell in 0..CELLS {
+            let n = scratch.sample(&cfg, cell);
+            let inv = 1.0 / scratch.samples as f64;
+            let (mut acc, mut low) = (0.0f32, f32::NAN);
+            for (&bin, &sum) in scratch.bins.iter().zip(scratch.sums.iter()).take(n) {
+                let w = ((f64::from(sum) * inv * WEIGHT_SCALE + 0.5) as u32).min(WEIGHT_MASK);
+                let i = 2 * bin as usize;
+                acc += w as f32 * values[i];
+                low = low.min(values[i + 1]);
+            }
+            let rays = (acc + 0.5) as i32 as f32;
+            let h = if acc >= 0.5 { low } else { f32::NAN };
+            assert_eq!(
+                obs[cell].to_bits(),
+                rays.to_bits(),
+                "observability of cell {cell}"
+            );
+            assert_eq!(
+                minh[cell].to_bits(),
+                h.to_bits(),
+                "min observed height of cell {cell}"
+            );
+            padded += n;
+        }
+        assert_eq!(lut.entries(), padded);
+        // Blocks do pad: more slots than entries.
+        assert!(lut.storage_len() - HEADER_LEN > padded);
+    }
+
     #[test]
     fn std_and_libm_square_roots_give_the_same_bits() {
         // The `std` feature swaps libm's sqrtf for std's: both must be correctly rounded. Every

@@ -325,10 +325,10 @@ proptest! {
 #[test]
 fn the_default_table_length_is_what_sampling_gives() {
     // DEFAULT_LUT_LEN lets `required_len` skip the sampling; a non-default configuration still
-    // samples, so this one counts the default's entries the long way round.
+    // samples, so this one counts the default's slots the long way round.
     let (lut, _) = shared_lut();
     let lut = lut.lock().unwrap();
-    assert_eq!(CELLS + 1 + lut.entries(), DEFAULT_LUT_LEN);
+    assert_eq!(lut.storage_len(), DEFAULT_LUT_LEN);
     let other = PolarConfig {
         azimuth_bins: 1024,
         range_bin_m: 0.1000001,
