@@ -174,7 +174,7 @@ typedef uint32_t gridcore_status;
 typedef struct gridcore_encoder gridcore_encoder;
 
 /*
- A grid mapper: storage for one grid map (14 MB; 13 MB more in polar mode, plus the 8.6 MB
+ A grid mapper: storage for one grid map (14 MB; 3.3 MB more in polar mode, plus the 8.6 MB
  lookup table unless it shares one) reused scan after scan. Opaque handle.
  */
 typedef struct gridcore_mapper gridcore_mapper;
@@ -305,7 +305,7 @@ gridcore_status gridcore_mapper_compute(gridcore_mapper *mapper,
  As `gridcore_mapper_compute`, with the scan split into `threads` parts (1 to 16) computed
  on as many threads (the calling one and `threads - 1` started for the call): the same
  layers, bit for bit. The first call with a thread count allocates the parts' planes (4 MB
- per part beyond the first in exact mode, 4.6 MB in polar mode), kept for later calls.
+ per part beyond the first in exact mode, 3.3 MB in polar mode), kept for later calls.
  `threads = 1` is `gridcore_mapper_compute`.
 
  # Safety

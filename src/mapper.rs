@@ -85,7 +85,7 @@ impl Mapper {
 
     /// Computes the layers of one scan split into `parts` parts (1 to 16) run on rayon's pool:
     /// the same bits as [`Mapper::compute`]. Beyond the first part each takes 4 MB (exact) or
-    /// 4.6 MB (polar) of extra storage, made on the first call.
+    /// 3.3 MB (polar) of extra storage, made on the first call.
     pub fn compute_parallel(
         &mut self,
         points: &StridedPoints<'_>,

@@ -11,8 +11,8 @@
 //!    dense planes of its own: the mapper's for the first run, `extra` storage for the others
 //!    (exact: observability and min observed height; polar: a bin plane);
 //! 2. the planes of the other runs merged into the first, by bands of cells (or bins);
-//! 3. polar only: the suffix pass (one task), then the remap by bands of cells, then the bin
-//!    plane cleared by bands.
+//! 3. polar only: the suffix pass by bands of sectors, then the remap by bands of cells, then
+//!    the bin plane cleared by bands.
 //!
 //! Why the result equals the single-threaded one bit for bit: a ray's contributions are whole
 //! counts (exact in `f32` far beyond any scan) and minima, and neither depends on the order
@@ -26,7 +26,8 @@ use crate::layers::ScanStats;
 use crate::mapper::{split, GridMapper, Planes, Sparse};
 use crate::points::StridedPoints;
 use crate::polar::{
-    add_rays_to, clear_bins, merge_bins, remap_cells, PolarConfig, PolarGrid, PolarLut, BLOCK_CELLS,
+    add_rays_to, clear_bins, finish_sectors, merge_bins, remap_cells, Parts, PolarConfig,
+    PolarGrid, PolarLut, Tables, BLOCK_CELLS,
 };
 use crate::{Error, Mode};
 
@@ -76,7 +77,7 @@ pub fn parallel_extra_len(mode: Mode, parts: usize, polar: PolarConfig) -> Resul
 
 /// Values of a polar bin plane.
 fn plane_len(cfg: &PolarConfig) -> usize {
-    2 * cfg.azimuth_bins as usize * (cfg.range_bins() + 1)
+    2 * cfg.bins()
 }
 
 /// Splits `v` into `n` consecutive parts of nearly equal length, each a multiple of `align`
@@ -116,8 +117,7 @@ enum ScanTask<'a> {
     PolarRays {
         points: StridedPoints<'a>,
         bins: &'a mut [f32],
-        config: PolarConfig,
-        range_bins: usize,
+        tables: Tables<'a>,
         clear: bool,
     },
     Done,
@@ -151,14 +151,13 @@ impl Task for ScanTask<'_> {
             ScanTask::PolarRays {
                 points,
                 bins,
-                config,
-                range_bins,
+                tables,
                 clear,
             } => {
                 if *clear {
                     clear_bins(bins);
                 }
-                add_rays_to(bins, config, *range_bins, points);
+                add_rays_to(bins, tables, points);
             }
             ScanTask::Done => {}
         }
@@ -257,8 +256,15 @@ fn merge_tasks<'a>(
     b
 }
 
-/// Phase 3 (polar): the remap of one band of cells, or the clearing of one band of bins.
+/// Phase 3 (polar): the suffix pass over one band of sectors, the remap of one band of cells,
+/// or the clearing of one band of bins.
 enum PolarTask<'a, E> {
+    Finish {
+        plane: &'a mut [f32],
+        tables: Tables<'a>,
+        sectors: core::ops::Range<usize>,
+        height_offset: f32,
+    },
     Remap {
         lut: &'a PolarLut<E>,
         values: &'a [f32],
@@ -279,6 +285,12 @@ impl<E: AsRef<[u32]> + Sync> Task for PolarTask<'_, E> {
                 obs,
                 minh,
             } => remap_cells(lut, values, *first_block, obs, minh),
+            PolarTask::Finish {
+                plane,
+                tables,
+                sectors,
+                height_offset,
+            } => finish_sectors(plane, tables, sectors.clone(), *height_offset),
             PolarTask::Clear(bins) => clear_bins(bins),
         }
     }
@@ -408,7 +420,7 @@ where
     /// [`GridMapper::compute_polar`] does and with the same bits, in `parts` parts (1 to
     /// [`MAX_PARTS`]) run by `parallel`. `extra` holds at least
     /// [`parallel_extra_len`]`(Mode::Polar, parts, lut.config())` values (one polar bin plane,
-    /// 4.6 MB by default, per part beyond the first).
+    /// 3.3 MB by default, per part beyond the first).
     pub fn compute_polar_parallel<E, B, P>(
         &mut self,
         points: &StridedPoints<'_>,
@@ -438,11 +450,15 @@ where
             extra,
             ..
         } = self.setup(extra, parts, need)?;
-        let range_bins = grid.range_bins();
         let len = plane_len(&config);
+        let Parts {
+            bins: plane,
+            tables,
+        } = grid.parts();
+        let plane = plane.get_mut(..len).ok_or(Error::BufferTooShort)?;
         let stats;
         let sparse = {
-            let main = grid.plane().get_mut(..len).ok_or(Error::BufferTooShort)?;
+            let main = &mut *plane;
             let mut extras = extra.chunks_exact_mut(len);
             let mut tasks: [ScanTask<'_>; MAX_PARTS + 1] = core::array::from_fn(|_| ScanTask::Done);
             tasks[0] = ScanTask::Sparse {
@@ -463,8 +479,7 @@ where
                 *task = ScanTask::PolarRays {
                     points: run,
                     bins,
-                    config,
-                    range_bins,
+                    tables,
                     clear,
                 };
             }
@@ -498,9 +513,31 @@ where
             sparse
         };
         let touched = sparse.finish();
-        // Phase 3: the suffix pass, then the remap by bands of cells, then the clear.
-        grid.finish(height_offset);
-        let values = grid.plane();
+        // Phase 3: the suffix pass by bands of sectors, then the remap by bands of cells, then
+        // the clear.
+        {
+            let sectors = config.sectors();
+            let mut finishes: [PolarTask<'_, E>; MAX_PARTS] =
+                core::array::from_fn(|_| PolarTask::Clear(&mut []));
+            let mut rest = &mut *plane;
+            let mut done = tables.sector_start(0);
+            for (k, task) in finishes.iter_mut().enumerate().take(parts) {
+                let band = sectors * k / parts..sectors * (k + 1) / parts;
+                let end = tables.sector_start(band.end);
+                let at = (2 * end.saturating_sub(done)).min(rest.len());
+                let (head, tail) = core::mem::take(&mut rest).split_at_mut(at);
+                rest = tail;
+                done = end;
+                *task = PolarTask::Finish {
+                    plane: head,
+                    tables,
+                    sectors: band,
+                    height_offset,
+                };
+            }
+            parallel.run_tasks(&mut finishes[..parts]);
+        }
+        let values = &*plane;
         {
             let mut obs_bands: [&mut [f32]; MAX_PARTS] = Default::default();
             let mut min_bands: [&mut [f32]; MAX_PARTS] = Default::default();
@@ -529,7 +566,7 @@ where
             parallel.run_tasks(&mut remaps[..b]);
         }
         let mut clear_bands: [&mut [f32]; MAX_PARTS] = Default::default();
-        let b = bands(grid.plane(), parts, 2, &mut clear_bands);
+        let b = bands(plane, parts, 2, &mut clear_bands);
         let mut clears: [PolarTask<'_, E>; MAX_PARTS] =
             core::array::from_fn(|_| PolarTask::Clear(&mut []));
         for (task, band) in clears.iter_mut().zip(clear_bands.iter_mut()).take(b) {

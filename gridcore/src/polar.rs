@@ -20,6 +20,11 @@ use crate::geometry::{CellIndex, CELLS, CELL_SIZE_M, X_MIN_M, Y_MAX_M};
 use crate::points::{PointChunk, StridedPoints, CHUNK};
 use crate::Error;
 
+/// Azimuth bins per sector of the bin plane (see [`PolarConfig::bins`]).
+pub(crate) const SECTOR: usize = 16;
+/// Most sectors: 65536 azimuth bins.
+const MAX_SECTORS: usize = 65536 / SECTOR;
+
 /// Bits of a packed table entry that hold the polar bin index.
 const BIN_BITS: u32 = 22;
 /// Bits of a packed table entry that hold the quantised weight.
@@ -56,7 +61,7 @@ impl PolarConfig {
     pub fn check(&self) -> Result<(), Error> {
         let ok_az = (16..=65536).contains(&self.azimuth_bins);
         let ok_r = self.range_bin_m >= 0.02 && self.range_bin_m <= 1.0;
-        if ok_az && ok_r && self.bins() < (1usize << BIN_BITS) {
+        if ok_az && ok_r && self.full_bins() < (1usize << BIN_BITS) {
             Ok(())
         } else {
             Err(Error::InvalidConfig)
@@ -72,11 +77,77 @@ impl PolarConfig {
         (libm::ceil(corner / f64::from(self.range_bin_m)) as usize).saturating_add(1)
     }
 
-    /// Number of polar bins as stored, `azimuth_bins * (range_bins + 1)` (the extra bin per
-    /// azimuth holds the rays that end beyond the last range bin); saturates like
-    /// [`PolarConfig::range_bins`].
+    /// Number of polar bins as stored (407,168 for the default configuration).
+    ///
+    /// The plane goes by sectors of 16 consecutive azimuth bins (the last may have fewer), one
+    /// after the other; a sector keeps only the range bins that a point inside the grid can
+    /// fall into at its azimuths, plus one overflow row for the rays that end beyond them,
+    /// which pass every kept bin (a sector along the grid's long axis keeps more than one
+    /// across it; about 30 % of `azimuth_bins * (range_bins + 1)` fall away). Within a sector
+    /// the bins are range-major, so that the per-scan suffix pass runs across the sector's
+    /// azimuths at once, and sectors are independent, so that it splits between threads. On a
+    /// configuration that fails [`PolarConfig::check`] the value is meaningless but never a
+    /// panic (`azimuth_bins * (range_bins + 1)`, saturating).
     pub fn bins(&self) -> usize {
+        if self.check().is_err() {
+            return self.full_bins();
+        }
+        (0..self.sectors())
+            .map(|s| self.sector_width(s) * (self.reach(s) + 1))
+            .sum()
+    }
+
+    /// `azimuth_bins * (range_bins + 1)`, saturating: the bins of a plane that kept them all.
+    fn full_bins(&self) -> usize {
         (self.azimuth_bins as usize).saturating_mul(self.range_bins().saturating_add(1))
+    }
+
+    /// Number of sectors of the bin plane.
+    pub(crate) fn sectors(&self) -> usize {
+        (self.azimuth_bins as usize).div_ceil(SECTOR)
+    }
+
+    /// Azimuth bins of sector `s`.
+    #[inline(always)]
+    pub(crate) fn sector_width(&self, s: usize) -> usize {
+        (self.azimuth_bins as usize)
+            .saturating_sub(s * SECTOR)
+            .min(SECTOR)
+    }
+
+    /// Range bins kept for sector `s`: above any range bin that a point inside the grid falls
+    /// into at the sector's azimuths, at most [`PolarConfig::range_bins`].
+    ///
+    /// The farthest grid point within the sector's azimuths, widened by 1e-3 rad on each side
+    /// (the azimuth polynomial is within 1e-5 rad), is found on the grid's border (at the two
+    /// edge azimuths or at a corner between them), in f64. A point's f32 range exceeds its
+    /// true range by less than one range bin, so `floor(farthest / range_bin_m) + 2` bins hold
+    /// every such point.
+    pub(crate) fn reach(&self, s: usize) -> usize {
+        use core::f64::consts::{PI, TAU};
+        let a = f64::from(self.azimuth_bins);
+        let first = (s * SECTOR) as f64;
+        let width = self.sector_width(s) as f64;
+        let lo = TAU * first / a - PI - 1e-3;
+        let hi = TAU * (first + width) / a - PI + 1e-3;
+        // Half extents of the grid (it is symmetric about the sensor).
+        let (xm, ym) = (-X_MIN_M, Y_MAX_M);
+        let border = |t: f64| {
+            let (c, s) = (libm::fabs(libm::cos(t)), libm::fabs(libm::sin(t)));
+            (xm / c).min(ym / s)
+        };
+        let mut far = border(lo).max(border(hi));
+        let corner = libm::atan2(ym, xm);
+        for base in [corner, PI - corner, -corner, corner - PI] {
+            if [base - TAU, base, base + TAU]
+                .iter()
+                .any(|&c| lo <= c && c <= hi)
+            {
+                far = far.max(libm::sqrt(xm * xm + ym * ym));
+            }
+        }
+        let bins = libm::floor(far / f64::from(self.range_bin_m)) as usize + 2;
+        bins.min(self.range_bins())
     }
 
     /// Azimuth bin of a direction `(x, y)` not at the origin.
@@ -217,7 +288,7 @@ impl<E: AsRef<[u32]> + AsMut<[u32]>> PolarLut<E> {
             return Err(Error::BufferTooShort);
         }
         let (head, slots) = b.split_at_mut(HEADER_LEN);
-        let mut scratch = CellScratch::new();
+        let mut scratch = CellScratch::new(&config);
         let mut n = 0usize;
         let mut entries = 0usize;
         for (block, offset) in head.iter_mut().take(BLOCKS).enumerate() {
@@ -248,7 +319,7 @@ const DEFAULT_LUT_SLOTS: usize = 2_075_344;
 /// Number of table slots (entries with the blocks' padding) for `config` (a checked
 /// configuration), by sampling every cell.
 fn count_slots(config: PolarConfig) -> usize {
-    let mut scratch = CellScratch::new();
+    let mut scratch = CellScratch::new(&config);
     let mut slots = 0;
     for block in 0..BLOCKS {
         let depth = (0..BLOCK_CELLS)
@@ -262,6 +333,8 @@ fn count_slots(config: PolarConfig) -> usize {
 
 /// Per-cell sampling state of the table builder (on the stack, no allocation).
 struct CellScratch {
+    /// Where each sector of the bin plane starts, and the plane's length last.
+    starts: [u32; MAX_SECTORS + 1],
     bins: [u32; MAX_BINS_PER_CELL],
     sums: [f32; MAX_BINS_PER_CELL],
     len: usize,
@@ -271,8 +344,17 @@ struct CellScratch {
 }
 
 impl CellScratch {
-    fn new() -> Self {
+    /// Scratch for the table of `cfg`, a checked configuration.
+    fn new(cfg: &PolarConfig) -> Self {
+        let mut starts = [0u32; MAX_SECTORS + 1];
+        let mut start = 0;
+        for (s, at) in starts.iter_mut().enumerate().take(cfg.sectors() + 1) {
+            // Below 2^22 after `check`.
+            *at = start as u32;
+            start += cfg.sector_width(s) * (cfg.reach(s) + 1);
+        }
         Self {
+            starts,
             bins: [0; MAX_BINS_PER_CELL],
             sums: [0.0; MAX_BINS_PER_CELL],
             len: 0,
@@ -326,11 +408,20 @@ impl CellScratch {
                     continue;
                 }
                 let (a, j) = polar_bin(cfg, range_bins, x, y, r);
-                if j >= range_bins {
+                // The sector's kept range bins (every grid point's, see `PolarConfig::reach`).
+                let sector = a / SECTOR;
+                let width = cfg.sector_width(sector);
+                let (Some(&start), Some(&end)) =
+                    (self.starts.get(sector), self.starts.get(sector + 1))
+                else {
+                    continue;
+                };
+                let reach = ((end - start) as usize / width.max(1)).saturating_sub(1);
+                if j >= reach {
                     continue;
                 }
-                // Range-major bin index, as the polar planes store it.
-                let bin = (j * cfg.azimuth_bins as usize + a) as u32;
+                // The bin as the planes store it: by sectors, range-major within one.
+                let bin = start + (j * width + a % SECTOR) as u32;
                 let r_bin = ((j as f64 + 0.5) * dr) as f32;
                 self.add(bin, r_bin / r);
             }
@@ -402,15 +493,16 @@ impl CellScratch {
 /// Per-mapper polar accumulation state, in caller-provided `f32` storage of
 /// [`PolarGrid::required_len`] values.
 ///
-/// Layout: one interleaved plane of two values per polar bin, range-major (`(range_bins + 1)`
-/// rows of `azimuth_bins` bins; the last row holds rays that end beyond the last range bin), then
-/// the per-azimuth accumulators and factor tables. Range-major order lets the per-scan suffix
-/// pass run across all azimuths at once.
+/// Layout: the bin plane (two values per polar bin, see [`PolarConfig::bins`] for its sectors),
+/// then the per-azimuth and per-range factor tables and the sector table (two values per
+/// sector: where it starts in the plane and how many range bins it keeps, as `u32` bits).
 #[derive(Debug)]
 pub struct PolarGrid<B> {
     buf: B,
     config: PolarConfig,
     range_bins: usize,
+    /// Bins of the plane.
+    bins: usize,
 }
 
 /// Views of a polar grid's storage.
@@ -420,30 +512,35 @@ pub struct PolarGrid<B> {
 /// z / r among them)`. [`PolarGrid::finish`] turns them, in place, into *bin values*: `(weight
 /// factor: passing rays x azimuth factor x range factor, lowest passing height [m])`, which
 /// [`PolarGrid::remap`] reads and [`PolarGrid::clear`] resets to empty ray ends.
-struct Parts<'a> {
+pub(crate) struct Parts<'a> {
     /// Two values per bin: ray ends before `finish`, bin values after (see above).
-    bins: &'a mut [f32],
-    /// Per-azimuth running passing count and steepest slope.
-    passing: &'a mut [f32],
-    steepest: &'a mut [f32],
-    /// Per-azimuth and per-range weight factors.
+    pub(crate) bins: &'a mut [f32],
+    /// The factors and the sector table, read-only during a scan.
+    pub(crate) tables: Tables<'a>,
+}
+
+/// The read-only tables of a polar grid.
+#[derive(Clone, Copy)]
+pub(crate) struct Tables<'a> {
+    pub(crate) config: PolarConfig,
     /// Per azimuth bin: `(|cos| + |sin|) / (c * dtheta)`, over the weights' quantisation scale.
-    azimuth_factor: &'a mut [f32],
+    azimuth_factor: &'a [f32],
     /// Per range bin: `c^2 / r_bin`.
-    range_factor: &'a mut [f32],
+    range_factor: &'a [f32],
+    /// Per sector: its first bin and its kept range bins, as `u32` bits.
+    sectors: &'a [f32],
 }
 
 impl<B: AsRef<[f32]> + AsMut<[f32]>> PolarGrid<B> {
-    /// Length of the `f32` buffer for `config`: `2 * azimuth_bins * (range_bins + 1)` for the
-    /// pairs plus `3 * azimuth_bins + range_bins` for accumulators and factor tables.
+    /// Length of the `f32` buffer for `config`: `2 * bins` for the plane (see
+    /// [`PolarConfig::bins`]) plus `azimuth_bins + range_bins` for the factor tables and two
+    /// values per sector of 16 azimuth bins.
     pub fn required_len(config: PolarConfig) -> Result<usize, Error> {
         config.check()?;
-        let a = config.azimuth_bins as usize;
-        let r = config.range_bins();
-        Ok(2 * a * (r + 1) + 3 * a + r)
+        Ok(storage_len(&config, config.bins()))
     }
 
-    /// Wraps `buf` (at least [`PolarGrid::required_len`] values) and fills its factor tables.
+    /// Wraps `buf` (at least [`PolarGrid::required_len`] values) and fills its tables.
     pub fn new(mut buf: B, config: PolarConfig) -> Result<Self, Error> {
         let need = Self::required_len(config)?;
         if buf.as_mut().len() < need {
@@ -451,18 +548,19 @@ impl<B: AsRef<[f32]> + AsMut<[f32]>> PolarGrid<B> {
         }
         let a = config.azimuth_bins as usize;
         let r = config.range_bins();
+        let bins = config.bins();
         let mut grid = Self {
             buf,
             config,
             range_bins: r,
+            bins,
         };
         let dtheta = core::f64::consts::TAU / a as f64;
         let dr = f64::from(config.range_bin_m);
-        let Parts {
-            azimuth_factor,
-            range_factor,
-            ..
-        } = grid.parts();
+        let b = grid.buf.as_mut();
+        let (_, rest) = b.split_at_mut(2 * bins);
+        let (azimuth_factor, rest) = rest.split_at_mut(a);
+        let (range_factor, sectors) = rest.split_at_mut(r);
         for (k, g) in azimuth_factor.iter_mut().enumerate() {
             // Centre azimuth of bin k (0 at -x, counter-clockwise).
             let theta = (k as f64 + 0.5) * dtheta - core::f64::consts::PI;
@@ -472,6 +570,13 @@ impl<B: AsRef<[f32]> + AsMut<[f32]>> PolarGrid<B> {
         for (j, h) in range_factor.iter_mut().enumerate() {
             // c^2 / r_bin: the table weights carry the integral of r_bin / r over the overlap.
             *h = (CELL_SIZE_M * CELL_SIZE_M / ((j as f64 + 0.5) * dr)) as f32;
+        }
+        let mut start = 0;
+        for (s, pair) in sectors.chunks_exact_mut(2).enumerate() {
+            let reach = config.reach(s);
+            pair[0] = f32::from_bits(start as u32);
+            pair[1] = f32::from_bits(reach as u32);
+            start += config.sector_width(s) * (reach + 1);
         }
         grid.clear();
         Ok(grid)
@@ -485,28 +590,31 @@ impl<B: AsRef<[f32]> + AsMut<[f32]>> PolarGrid<B> {
     /// Fails with [`Error::BufferTooShort`] when the storage (whose `AsRef` may change after
     /// `new`) is shorter than the configuration needs.
     pub(crate) fn check_storage(&self) -> Result<(), Error> {
-        let a = self.config.azimuth_bins as usize;
-        let need = 2 * a * (self.range_bins + 1) + 3 * a + self.range_bins;
-        if self.buf.as_ref().len() < need {
+        if self.buf.as_ref().len() < storage_len(&self.config, self.bins) {
             return Err(Error::BufferTooShort);
         }
         Ok(())
     }
 
-    fn parts(&mut self) -> Parts<'_> {
-        let a = self.config.azimuth_bins as usize;
-        let n = 2 * a * (self.range_bins + 1);
+    /// The plane and the tables (empty ones where the storage has shrunk).
+    pub(crate) fn parts(&mut self) -> Parts<'_> {
+        let config = self.config;
+        let a = config.azimuth_bins as usize;
+        let n = 2 * self.bins;
+        let (r, sectors) = (self.range_bins, 2 * config.sectors());
         let b = self.buf.as_mut();
         let (bins, rest) = b.split_at_mut(n.min(b.len()));
-        let (passing, rest) = rest.split_at_mut(a.min(rest.len()));
-        let (steepest, rest) = rest.split_at_mut(a.min(rest.len()));
-        let (azimuth_factor, range_factor) = rest.split_at_mut(a.min(rest.len()));
+        let (azimuth_factor, rest) = rest.split_at(a.min(rest.len()));
+        let (range_factor, rest) = rest.split_at(r.min(rest.len()));
+        let sectors = rest.get(..sectors).unwrap_or(&[]);
         Parts {
             bins,
-            passing,
-            steepest,
-            azimuth_factor,
-            range_factor,
+            tables: Tables {
+                config,
+                azimuth_factor,
+                range_factor,
+                sectors,
+            },
         }
     }
 
@@ -514,64 +622,19 @@ impl<B: AsRef<[f32]> + AsMut<[f32]>> PolarGrid<B> {
         clear_bins(self.parts().bins);
     }
 
-    /// The bin plane (ray ends between scans), `2 * azimuth_bins * (range_bins + 1)` values.
-    pub(crate) fn plane(&mut self) -> &mut [f32] {
-        self.parts().bins
-    }
-
-    /// Number of range bins.
-    pub(crate) fn range_bins(&self) -> usize {
-        self.range_bins
-    }
-
     /// Adds the rays of the finite points of `points`.
     pub(crate) fn add_rays(&mut self, points: &StridedPoints<'_>) {
-        let (cfg, range_bins) = (self.config, self.range_bins);
-        add_rays_to(self.parts().bins, &cfg, range_bins, points);
+        let Parts { bins, tables } = self.parts();
+        add_rays_to(bins, &tables, points);
     }
 
     /// Turns "rays ending in bin" into the bin's weight factor (passing rays times the bin's
     /// factors) and "steepest ray ending in bin" into the bin's lowest passing height [m]:
-    /// one suffix pass from the far range inwards, across all azimuths at once.
+    /// one suffix pass from the far range inwards per sector, across its azimuths at once.
     pub(crate) fn finish(&mut self, height_offset: f32) {
-        let a = self.config.azimuth_bins as usize;
-        let rb = self.range_bins;
-        let dr = self.config.range_bin_m;
-        let parts = self.parts();
-        let mut rows = parts.bins.chunks_exact_mut(2 * a).rev();
-        // The overflow row seeds the accumulators: rays that pass every range bin.
-        if let Some(over) = rows.next() {
-            for ((p, s), o) in parts
-                .passing
-                .iter_mut()
-                .zip(parts.steepest.iter_mut())
-                .zip(over.chunks_exact(2))
-            {
-                *p = o[0];
-                *s = o[1];
-            }
-        }
-        for (row, j) in rows.zip((0..rb).rev()) {
-            let range_factor = parts.range_factor.get(j).copied().unwrap_or(0.0);
-            let r_in = j as f32 * dr;
-            let r_out = r_in + dr;
-            let acc = parts
-                .passing
-                .iter_mut()
-                .zip(parts.steepest.iter_mut())
-                .zip(parts.azimuth_factor.iter());
-            for (bin, ((passing, steepest), &azimuth_factor)) in row.chunks_exact_mut(2).zip(acc) {
-                // Ray ends in, bin values out (the same two slots).
-                let (ending, ending_slope) = (bin[0], bin[1]);
-                let r = if *steepest < 0.0 { r_out } else { r_in };
-                let weight = *passing * azimuth_factor * range_factor;
-                let lowest_height = height_offset + *steepest * r;
-                bin[0] = weight;
-                bin[1] = lowest_height;
-                *passing += ending;
-                *steepest = steepest.min(ending_slope);
-            }
-        }
+        let Parts { bins, tables } = self.parts();
+        let sectors = tables.config.sectors();
+        finish_sectors(bins, &tables, 0..sectors, height_offset);
     }
 
     /// Writes the remapped observability and min observed height planes, then clears the
@@ -587,6 +650,92 @@ impl<B: AsRef<[f32]> + AsMut<[f32]>> PolarGrid<B> {
     }
 }
 
+/// `f32` values of a polar grid's storage with a plane of `bins` bins.
+fn storage_len(cfg: &PolarConfig, bins: usize) -> usize {
+    2 * bins + cfg.azimuth_bins as usize + cfg.range_bins() + 2 * cfg.sectors()
+}
+
+impl Tables<'_> {
+    /// The first bin and the kept range bins of sector `s` (0 and 0 past the table).
+    #[inline(always)]
+    fn sector(&self, s: usize) -> (usize, usize) {
+        match self.sectors.get(2 * s..2 * s + 2) {
+            Some(&[start, reach]) => (start.to_bits() as usize, reach.to_bits() as usize),
+            _ => (0, 0),
+        }
+    }
+
+    /// The bin at which sector `s` starts; the plane's length in bins for `s = sectors`.
+    pub(crate) fn sector_start(&self, s: usize) -> usize {
+        let sectors = self.config.sectors();
+        if s >= sectors {
+            let (start, reach) = self.sector(sectors.saturating_sub(1));
+            let width = self.config.sector_width(sectors.saturating_sub(1));
+            return start + width * (reach + 1);
+        }
+        self.sector(s).0
+    }
+}
+
+/// The suffix pass (see [`PolarGrid::finish`]) over the sectors `sectors`, whose bins `plane`
+/// holds from the first sector's start on.
+pub(crate) fn finish_sectors(
+    plane: &mut [f32],
+    tables: &Tables<'_>,
+    sectors: core::ops::Range<usize>,
+    height_offset: f32,
+) {
+    let cfg = tables.config;
+    let dr = cfg.range_bin_m;
+    let base = tables.sector_start(sectors.start);
+    for s in sectors {
+        let (start, reach) = tables.sector(s);
+        let width = cfg.sector_width(s);
+        let at = 2 * start.saturating_sub(base);
+        let Some(block) = plane.get_mut(at..at + 2 * width * (reach + 1)) else {
+            return;
+        };
+        let azimuth_factor = tables
+            .azimuth_factor
+            .get(s * SECTOR..s * SECTOR + width)
+            .unwrap_or(&[]);
+        let mut passing = [0.0f32; SECTOR];
+        let mut steepest = [f32::NAN; SECTOR];
+        let mut rows = block.chunks_exact_mut(2 * width).rev();
+        // The overflow row seeds the accumulators: rays that pass every kept range bin.
+        if let Some(over) = rows.next() {
+            for ((p, st), o) in passing
+                .iter_mut()
+                .zip(steepest.iter_mut())
+                .zip(over.chunks_exact(2))
+            {
+                *p = o[0];
+                *st = o[1];
+            }
+        }
+        for (row, j) in rows.zip((0..reach).rev()) {
+            let range_factor = tables.range_factor.get(j).copied().unwrap_or(0.0);
+            let r_in = j as f32 * dr;
+            let r_out = r_in + dr;
+            let acc = passing
+                .iter_mut()
+                .zip(steepest.iter_mut())
+                .zip(azimuth_factor.iter());
+            for (bin, ((passing, steepest), &azimuth_factor)) in row.chunks_exact_mut(2).zip(acc) {
+                // Ray ends in, bin values out (the same two slots).
+                let (ending, ending_slope) = (bin[0], bin[1]);
+                let r = if *steepest < 0.0 { r_out } else { r_in };
+                let weight = *passing * azimuth_factor * range_factor;
+                let lowest_height = height_offset + *steepest * r;
+                bin[0] = weight;
+                bin[1] = lowest_height;
+                *passing += ending;
+                *steepest = steepest.min(ending_slope);
+            }
+        }
+    }
+}
+
 /// Empties a bin plane (or a part of one that starts at a bin): no ray, no slope.
 pub(crate) fn clear_bins(bins: &mut [f32]) {
     for p in bins.chunks_exact_mut(2) {
@@ -595,22 +744,18 @@ pub(crate) fn clear_bins(bins: &mut [f32]) {
     }
 }
 
-/// Adds the rays of the finite points of `points` to the ray ends of `bins`, a plane of `cfg`.
+/// Adds the rays of the finite points of `points` to the ray ends of `bins`, a plane with the
+/// sectors of `tables`.
 ///
 /// By [`PointChunk`]s, in two passes: every point's bin and slope, then the additions.
-pub(crate) fn add_rays_to(
-    bins: &mut [f32],
-    cfg: &PolarConfig,
-    range_bins: usize,
-    points: &StridedPoints<'_>,
-) {
+pub(crate) fn add_rays_to(bins: &mut [f32], tables: &Tables<'_>, points: &StridedPoints<'_>) {
+    let cfg = tables.config;
     let mut index = [0u32; CHUNK];
     let mut slope = [0.0f32; CHUNK];
     let azimuth_bins = cfg.azimuth_bins as f32;
     // All fit an i32: `check` keeps the plane's bins below 2^22.
     let last_azimuth = cfg.azimuth_bins as i32 - 1;
-    let last_range = range_bins as i32;
-    let stride = cfg.azimuth_bins as i32;
+    let last_range = cfg.range_bins() as i32;
     PointChunk::new().for_each(points, |c, _| {
         for (k, (i, s)) in index.iter_mut().zip(slope.iter_mut()).enumerate() {
             let (x, y) = (c.x[k], c.y[k]);
@@ -618,7 +763,7 @@ pub(crate) fn add_rays_to(
             // The bin of `polar_bin`, in i32 (the float casts saturate alike).
             let a = ((azimuth_turns(x, y) * azimuth_bins) as i32).min(last_azimuth);
             let j = ((r / cfg.range_bin_m) as i32).min(last_range);
-            let bin = (j * stride + a) as u32;
+            let bin = sector_bin(tables, a as usize, j as usize) as u32;
             // No ray for a point that is not finite or has no xy extent: an index past any
             // plane.
             *i = if c.finite(k) & (r > 0.0) {
@@ -636,6 +781,16 @@ pub(crate) fn add_rays_to(
             }
         }
     });
+}
+
+/// The plane bin of azimuth bin `a` and range bin `j`: a range past the sector's kept bins
+/// goes to its overflow row.
+#[inline(always)]
+fn sector_bin(tables: &Tables<'_>, a: usize, j: usize) -> usize {
+    let s = a / SECTOR;
+    let (start, reach) = tables.sector(s);
+    let width = tables.config.sector_width(s);
+    start + j.min(reach) * width + a % SECTOR
 }
 
 /// Adds the ray ends of `src` into `dst` (two parts of planes that start at the same bin):
@@ -702,6 +857,49 @@ mod tests {
     use std::vec;
 
     #[test]
+    fn every_grid_point_falls_into_a_kept_range_bin() {
+        // The farthest points of the grid lie on its border: walk it in 1 mm steps (corners
+        // included) for configurations with sectors of every width, and check that each point's
+        // range bin is one its sector keeps, as the table and the scans rely on.
+        let (xm, ym) = (-X_MIN_M as f32, Y_MAX_M as f32);
+        for (azimuth_bins, range_bin_m) in
+            [(1024, 0.1), (16, 1.0), (17, 0.5), (1000, 0.02), (4099, 0.3)]
+        {
+            let cfg = PolarConfig {
+                azimuth_bins,
+                range_bin_m,
+            };
+            cfg.check().unwrap();
+            let rb = cfg.range_bins();
+            let check = |x: f32, y: f32| {
+                let r = sqrtf(x * x + y * y);
+                let (a, j) = polar_bin(&cfg, rb, x, y, r);
+                let reach = cfg.reach(a / SECTOR);
+                assert!(
+                    j < reach,
+                    "{cfg:?}: ({x}, {y}) in range bin {j}, sector keeps {reach}"
+                );
+            };
+            let steps = 100_100;
+            for k in 0..=steps {
+                let x = -xm + 2.0 * xm * k as f32 / steps as f32;
+                let y = -ym + 2.0 * ym * k as f32 / steps as f32;
+                for (px, py) in [(x, ym), (x, -ym), (xm, y), (-xm, y)] {
+                    check(px, py);
+                }
+            }
+            let kept: usize = (0..cfg.sectors())
+                .map(|s| cfg.sector_width(s) * (cfg.reach(s) + 1))
+                .sum();
+            assert_eq!(kept, cfg.bins());
+            assert!(cfg.bins() <= cfg.full_bins());
+        }
+        // The default plane keeps 71 % of the full one.
+        let cfg = PolarConfig::default();
+        assert_eq!((cfg.bins(), cfg.full_bins()), (407_168, 575_488));
+    }
+
+    #[test]
     fn the_blocked_remap_equals_a_plain_per_cell_remap() {
         // A coarse configuration keeps the table small; the bin values are made up, with NaN
         // heights and heights below every real one where a wrong padding would pick them up.
@@ -731,7 +929,7 @@ mod tests {
         let mut minh = vec![0.0f32; CELLS];
         remap_cells(&lut, &values, 0, &mut obs, &mut minh);
         // The reference: every cell's entries as sampled, in order, one cell at a time.
-        let mut scratch = CellScratch::new();
+        let mut scratch = CellScratch::new(&cfg);
         let mut padded = 0;
         for cell in 0..CELLS {
             let n = scratch.sample(&cfg, cell);

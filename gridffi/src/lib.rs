@@ -147,7 +147,7 @@ pub struct gridcore_stats {
     pub outside_grid: usize,
 }
 
-/// A grid mapper: storage for one grid map (14 MB; 13 MB more in polar mode, plus the 8.6 MB
+/// A grid mapper: storage for one grid map (14 MB; 3.3 MB more in polar mode, plus the 8.6 MB
 /// lookup table unless it shares one) reused scan after scan. Opaque handle.
 pub struct gridcore_mapper {
     _opaque: [u8; 0],
@@ -588,7 +588,7 @@ unsafe fn record(
 /// As `gridcore_mapper_compute`, with the scan split into `threads` parts (1 to 16) computed
 /// on as many threads (the calling one and `threads - 1` started for the call): the same
 /// layers, bit for bit. The first call with a thread count allocates the parts' planes (4 MB
-/// per part beyond the first in exact mode, 4.6 MB in polar mode), kept for later calls.
+/// per part beyond the first in exact mode, 3.3 MB in polar mode), kept for later calls.
 /// `threads = 1` is `gridcore_mapper_compute`.
 ///
 /// # Safety
