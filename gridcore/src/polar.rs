@@ -79,27 +79,27 @@ impl PolarConfig {
 
     /// Number of polar bins as stored (407,168 for the default configuration).
     ///
-    /// The plane goes by sectors of 16 consecutive azimuth bins (the last may have fewer), one
-    /// after the other; a sector keeps only the range bins that a point inside the grid can
+    /// The plane goes by sectors of 16 consecutive azimuth bins (the last may have fewer; its
+    /// rows still take 16 bins), one after the other; a sector keeps only the range bins that a point inside the grid can
     /// fall into at its azimuths, plus one overflow row for the rays that end beyond them,
     /// which pass every kept bin (a sector along the grid's long axis keeps more than one
     /// across it; about 30 % of `azimuth_bins * (range_bins + 1)` fall away). Within a sector
     /// the bins are range-major, so that the per-scan suffix pass runs across the sector's
     /// azimuths at once, and sectors are independent, so that it splits between threads. On a
     /// configuration that fails [`PolarConfig::check`] the value is meaningless but never a
-    /// panic (`azimuth_bins * (range_bins + 1)`, saturating).
+    /// panic (`16 * sectors * (range_bins + 1)`, saturating).
     pub fn bins(&self) -> usize {
         if self.check().is_err() {
             return self.full_bins();
         }
         (0..self.sectors())
-            .map(|s| self.sector_width(s) * (self.reach(s) + 1))
+            .map(|s| SECTOR * (self.reach(s) + 1))
             .sum()
     }
 
-    /// `azimuth_bins * (range_bins + 1)`, saturating: the bins of a plane that kept them all.
+    /// `16 * sectors * (range_bins + 1)`, saturating: the bins of a plane that kept them all.
     fn full_bins(&self) -> usize {
-        (self.azimuth_bins as usize).saturating_mul(self.range_bins().saturating_add(1))
+        (self.sectors().saturating_mul(SECTOR)).saturating_mul(self.range_bins().saturating_add(1))
     }
 
     /// Number of sectors of the bin plane.
@@ -351,7 +351,7 @@ impl CellScratch {
         for (s, at) in starts.iter_mut().enumerate().take(cfg.sectors() + 1) {
             // Below 2^22 after `check`.
             *at = start as u32;
-            start += cfg.sector_width(s) * (cfg.reach(s) + 1);
+            start += SECTOR * (cfg.reach(s) + 1);
         }
         Self {
             starts,
@@ -410,18 +410,17 @@ impl CellScratch {
                 let (a, j) = polar_bin(cfg, range_bins, x, y, r);
                 // The sector's kept range bins (every grid point's, see `PolarConfig::reach`).
                 let sector = a / SECTOR;
-                let width = cfg.sector_width(sector);
                 let (Some(&start), Some(&end)) =
                     (self.starts.get(sector), self.starts.get(sector + 1))
                 else {
                     continue;
                 };
-                let reach = ((end - start) as usize / width.max(1)).saturating_sub(1);
+                let reach = ((end - start) as usize / SECTOR).saturating_sub(1);
                 if j >= reach {
                     continue;
                 }
                 // The bin as the planes store it: by sectors, range-major within one.
-                let bin = start + (j * width + a % SECTOR) as u32;
+                let bin = start + (j * SECTOR + a % SECTOR) as u32;
                 let r_bin = ((j as f64 + 0.5) * dr) as f32;
                 self.add(bin, r_bin / r);
             }
@@ -576,7 +575,7 @@ impl<B: AsRef<[f32]> + AsMut<[f32]>> PolarGrid<B> {
             let reach = config.reach(s);
             pair[0] = f32::from_bits(start as u32);
             pair[1] = f32::from_bits(reach as u32);
-            start += config.sector_width(s) * (reach + 1);
+            start += SECTOR * (reach + 1);
         }
         grid.clear();
         Ok(grid)
@@ -670,8 +669,7 @@ impl Tables<'_> {
         let sectors = self.config.sectors();
         if s >= sectors {
             let (start, reach) = self.sector(sectors.saturating_sub(1));
-            let width = self.config.sector_width(sectors.saturating_sub(1));
-            return start + width * (reach + 1);
+            return start + SECTOR * (reach + 1);
         }
         self.sector(s).0
     }
@@ -692,7 +690,7 @@ pub(crate) fn finish_sectors(
         let (start, reach) = tables.sector(s);
         let width = cfg.sector_width(s);
         let at = 2 * start.saturating_sub(base);
-        let Some(block) = plane.get_mut(at..at + 2 * width * (reach + 1)) else {
+        let Some(block) = plane.get_mut(at..at + 2 * SECTOR * (reach + 1)) else {
             return;
         };
         let azimuth_factor = tables
@@ -701,7 +699,7 @@ pub(crate) fn finish_sectors(
             .unwrap_or(&[]);
         let mut passing = [0.0f32; SECTOR];
         let mut steepest = [f32::NAN; SECTOR];
-        let mut rows = block.chunks_exact_mut(2 * width).rev();
+        let mut rows = block.chunks_exact_mut(2 * SECTOR).rev();
         // The overflow row seeds the accumulators: rays that pass every kept range bin.
         if let Some(over) = rows.next() {
             for ((p, st), o) in passing
@@ -756,6 +754,10 @@ pub(crate) fn add_rays_to(bins: &mut [f32], tables: &Tables<'_>, points: &Stride
     // All fit an i32: `check` keeps the plane's bins below 2^22.
     let last_azimuth = cfg.azimuth_bins as i32 - 1;
     let last_range = cfg.range_bins() as i32;
+    let (sectors, _) = tables.sectors.as_chunks::<2>();
+    let Some(last_sector) = sectors.len().checked_sub(1) else {
+        return;
+    };
     PointChunk::new().for_each(points, |c, _| {
         for (k, (i, s)) in index.iter_mut().zip(slope.iter_mut()).enumerate() {
             let (x, y) = (c.x[k], c.y[k]);
@@ -763,7 +765,10 @@ pub(crate) fn add_rays_to(bins: &mut [f32], tables: &Tables<'_>, points: &Stride
             // The bin of `polar_bin`, in i32 (the float casts saturate alike).
             let a = ((azimuth_turns(x, y) * azimuth_bins) as i32).min(last_azimuth);
             let j = ((r / cfg.range_bin_m) as i32).min(last_range);
-            let bin = sector_bin(tables, a as usize, j as usize) as u32;
+            // Its plane bin: a range past the sector's kept bins goes to its overflow row.
+            let [start, reach] = sectors[((a / SECTOR as i32) as usize).min(last_sector)];
+            let row = j.min(reach.to_bits() as i32);
+            let bin = start.to_bits() + (row * SECTOR as i32 + a % SECTOR as i32) as u32;
             // No ray for a point that is not finite or has no xy extent: an index past any
             // plane.
             *i = if c.finite(k) & (r > 0.0) {
@@ -781,16 +786,6 @@ pub(crate) fn add_rays_to(bins: &mut [f32], tables: &Tables<'_>, points: &Stride
             }
         }
     });
-}
-
-/// The plane bin of azimuth bin `a` and range bin `j`: a range past the sector's kept bins
-/// goes to its overflow row.
-#[inline(always)]
-fn sector_bin(tables: &Tables<'_>, a: usize, j: usize) -> usize {
-    let s = a / SECTOR;
-    let (start, reach) = tables.sector(s);
-    let width = tables.config.sector_width(s);
-    start + j.min(reach) * width + a % SECTOR
 }
 
 /// Adds the ray ends of `src` into `dst` (two parts of planes that start at the same bin):
@@ -889,7 +884,7 @@ mod tests {
                 }
             }
             let kept: usize = (0..cfg.sectors())
-                .map(|s| cfg.sector_width(s) * (cfg.reach(s) + 1))
+                .map(|s| SECTOR * (cfg.reach(s) + 1))
                 .sum();
             assert_eq!(kept, cfg.bins());
             assert!(cfg.bins() <= cfg.full_bins());
