@@ -173,6 +173,7 @@ where
         sp.reset();
         let stats = sp.bin(points);
         self.touched = sp.finish();
+        grid.clear();
         grid.add_rays(points);
         grid.finish(self.config.height_offset_m + 0.0);
         grid.remap(lut, obs, minh);

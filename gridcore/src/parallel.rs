@@ -11,8 +11,8 @@
 //!    dense planes of its own: the mapper's for the first run, `extra` storage for the others
 //!    (exact: observability and min observed height; polar: a bin plane);
 //! 2. the planes of the other runs merged into the first, by bands of cells (or bins);
-//! 3. polar only: the suffix pass by bands of sectors, then the remap by bands of cells, then
-//!    the bin plane cleared by bands.
+//! 3. polar only: the suffix pass by bands of sectors, then the remap by bands of cells. (Each
+//!    bin plane is cleared by the task that adds its rays, at the start of the scan.)
 //!
 //! Why the result equals the single-threaded one bit for bit: a ray's contributions are whole
 //! counts (exact in `f32` far beyond any scan) and minima, and neither depends on the order
@@ -114,11 +114,11 @@ enum ScanTask<'a> {
         /// Whether the planes are extra storage, to be emptied first.
         clear: bool,
     },
+    /// Clears its plane first (the mapper's keeps the last scan's bin values).
     PolarRays {
         points: StridedPoints<'a>,
         bins: &'a mut [f32],
         tables: Tables<'a>,
-        clear: bool,
     },
     Done,
 }
@@ -152,11 +152,8 @@ impl Task for ScanTask<'_> {
                 points,
                 bins,
                 tables,
-                clear,
             } => {
-                if *clear {
-                    clear_bins(bins);
-                }
+                clear_bins(bins);
                 add_rays_to(bins, tables, points);
             }
             ScanTask::Done => {}
@@ -256,8 +253,7 @@ fn merge_tasks<'a>(
     b
 }
 
-/// Phase 3 (polar): the suffix pass over one band of sectors, the remap of one band of cells,
-/// or the clearing of one band of bins.
+/// Phase 3 (polar): the suffix pass over one band of sectors or the remap of one band of cells.
 enum PolarTask<'a, E> {
     Finish {
         plane: &'a mut [f32],
@@ -272,7 +268,8 @@ enum PolarTask<'a, E> {
         obs: &'a mut [f32],
         minh: &'a mut [f32],
     },
-    Clear(&'a mut [f32]),
+    /// Nothing (an unused slot).
+    Done,
 }
 
 impl<E: AsRef<[u32]> + Sync> Task for PolarTask<'_, E> {
@@ -291,7 +288,7 @@ impl<E: AsRef<[u32]> + Sync> Task for PolarTask<'_, E> {
                 sectors,
                 height_offset,
             } => finish_sectors(plane, tables, sectors.clone(), *height_offset),
-            PolarTask::Clear(bins) => clear_bins(bins),
+            PolarTask::Done => {}
         }
     }
 }
@@ -469,10 +466,10 @@ where
             let mut first = Some(main);
             for (k, task) in tasks.iter_mut().enumerate().skip(1).take(parts) {
                 let run = points.every(k - 1, parts);
-                let (bins, clear) = match first.take() {
-                    Some(b) => (b, false),
+                let bins = match first.take() {
+                    Some(b) => b,
                     None => match extras.next() {
-                        Some(e) => (e, true),
+                        Some(e) => e,
                         None => break,
                     },
                 };
@@ -480,7 +477,6 @@ where
                     points: run,
                     bins,
                     tables,
-                    clear,
                 };
             }
             parallel.run_tasks(&mut tasks[..parts + 1]);
@@ -513,12 +509,11 @@ where
             sparse
         };
         let touched = sparse.finish();
-        // Phase 3: the suffix pass by bands of sectors, then the remap by bands of cells, then
-        // the clear.
+        // Phase 3: the suffix pass by bands of sectors, then the remap by bands of cells.
         {
             let sectors = config.sectors();
             let mut finishes: [PolarTask<'_, E>; MAX_PARTS] =
-                core::array::from_fn(|_| PolarTask::Clear(&mut []));
+                core::array::from_fn(|_| PolarTask::Done);
             let mut rest = &mut *plane;
             let mut done = tables.sector_start(0);
             for (k, task) in finishes.iter_mut().enumerate().take(parts) {
@@ -545,7 +540,7 @@ where
             let b = bands(obs, parts, BLOCK_CELLS, &mut obs_bands);
             bands(minh, parts, BLOCK_CELLS, &mut min_bands);
             let mut remaps: [PolarTask<'_, E>; MAX_PARTS] =
-                core::array::from_fn(|_| PolarTask::Clear(&mut []));
+                core::array::from_fn(|_| PolarTask::Done);
             let mut first_block = 0;
             for ((task, o), m) in remaps
                 .iter_mut()
@@ -565,14 +560,6 @@ where
             }
             parallel.run_tasks(&mut remaps[..b]);
         }
-        let mut clear_bands: [&mut [f32]; MAX_PARTS] = Default::default();
-        let b = bands(plane, parts, 2, &mut clear_bands);
-        let mut clears: [PolarTask<'_, E>; MAX_PARTS] =
-            core::array::from_fn(|_| PolarTask::Clear(&mut []));
-        for (task, band) in clears.iter_mut().zip(clear_bands.iter_mut()).take(b) {
-            *task = PolarTask::Clear(core::mem::take(band));
-        }
-        parallel.run_tasks(&mut clears[..b]);
         self.touched = touched;
         Ok(stats)
     }

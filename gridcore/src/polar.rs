@@ -510,7 +510,8 @@ pub struct PolarGrid<B> {
 /// ([`PolarGrid::add_rays`]) each bin holds its *ray ends*: `(rays ending here, steepest slope
 /// z / r among them)`. [`PolarGrid::finish`] turns them, in place, into *bin values*: `(weight
 /// factor: passing rays x azimuth factor x range factor, lowest passing height [m])`, which
-/// [`PolarGrid::remap`] reads and [`PolarGrid::clear`] resets to empty ray ends.
+/// [`PolarGrid::remap`] reads; [`PolarGrid::clear`] resets them to empty ray ends before the next
+/// scan.
 pub(crate) struct Parts<'a> {
     /// Two values per bin: ray ends before `finish`, bin values after (see above).
     pub(crate) bins: &'a mut [f32],
@@ -617,7 +618,8 @@ impl<B: AsRef<[f32]> + AsMut<[f32]>> PolarGrid<B> {
         }
     }
 
-    fn clear(&mut self) {
+    /// Empties the plane: every scan starts with it (in parts, each part clears its own).
+    pub(crate) fn clear(&mut self) {
         clear_bins(self.parts().bins);
     }
 
@@ -636,8 +638,8 @@ impl<B: AsRef<[f32]> + AsMut<[f32]>> PolarGrid<B> {
         finish_sectors(bins, &tables, 0..sectors, height_offset);
     }
 
-    /// Writes the remapped observability and min observed height planes, then clears the
-    /// polar state for the next scan.
+    /// Writes the remapped observability and min observed height planes. The plane keeps its
+    /// bin values: the next scan starts with [`PolarGrid::clear`].
     pub(crate) fn remap<E: AsRef<[u32]>>(
         &mut self,
         lut: &PolarLut<E>,
@@ -645,7 +647,6 @@ impl<B: AsRef<[f32]> + AsMut<[f32]>> PolarGrid<B> {
         min_observed: &mut [f32],
     ) {
         remap_cells(lut, self.parts().bins, 0, observability, min_observed);
-        self.clear();
     }
 }
 
