@@ -5,7 +5,7 @@
 //! A cell's class is `argmax_k w_k * n[cell][k]` with the weights of [`CLASS_WEIGHTS`], ties going
 //! to the lower class id; a cell with no labelled point is [`UNLABELED`].
 
-use crate::geometry::{grid_coords, CELLS, COLS, ROWS};
+use crate::geometry::{floor_f64, grid_coords, CELLS, COLS, ROWS};
 use crate::labels::{LabelMap, CLASSES, CLASS_WEIGHTS, UNLABELED};
 use crate::points::{PointChunk, StridedPoints, CHUNK};
 use crate::Error;
@@ -162,9 +162,12 @@ impl<B: AsRef<[u16]> + AsMut<[u16]>> ClassCounts<B> {
                 // `cell_of`, without a branch.
                 let (u, v) = grid_coords(f64::from(x), f64::from(y));
                 let within = (u >= 0.0) & (u < COLS as f64) & (v >= 0.0) & (v < ROWS as f64);
-                // Below CLASS_COUNTS_LEN when `within` (the i32 casts are exact then).
-                let cell = (v as i32).wrapping_mul(COLS as i32).wrapping_add(u as i32);
-                let at = (cell as u32)
+                // Below CLASS_COUNTS_LEN when `within` (`floor_f64` of the clamped coordinates
+                // is their cast, and vectorises).
+                let col = floor_f64(u.clamp(0.0, COLS as f64)) as u32;
+                let row = floor_f64(v.clamp(0.0, ROWS as f64)) as u32;
+                let cell = row.wrapping_mul(COLS as u32).wrapping_add(col);
+                let at = cell
                     .wrapping_mul(CLASSES as u32)
                     .wrapping_add(u32::from(class));
                 // Past every counter for a point not counted.

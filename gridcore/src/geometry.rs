@@ -122,9 +122,66 @@ pub fn cell_of(x: f32, y: f32) -> Option<CellIndex> {
     cell_of_grid_coords(u, v)
 }
 
+/// `floor(x)` (= `x as u32`) for `0 <= x < 2^23`, from float arithmetic and a bit cast only:
+/// `x + 2^23` rounds to the nearest integer `n` (plus 2^23, whose bits then hold `n` in the low
+/// bits), one less where that rounded up. Unlike `as`, which saturates and needs a scalar branch
+/// on NaN, it vectorises. Callers clamp `x` into the range first.
+#[inline(always)]
+pub(crate) fn floor_f32(x: f32) -> u32 {
+    const MAGIC: f32 = 8_388_608.0;
+    let r = x + MAGIC;
+    let n = r.to_bits().wrapping_sub(MAGIC.to_bits());
+    n.wrapping_sub(u32::from(r - MAGIC > x))
+}
+
+/// `floor(x)` for `0 <= x < 2^52`, as [`floor_f32`] for f64 (`x + 2^52`); callers clamp `x`.
+#[inline(always)]
+pub(crate) fn floor_f64(x: f64) -> u64 {
+    const MAGIC: f64 = 4_503_599_627_370_496.0;
+    let r = x + MAGIC;
+    let n = r.to_bits().wrapping_sub(MAGIC.to_bits());
+    n.wrapping_sub(u64::from(r - MAGIC > x))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_branch_free_floors_equal_the_casts() {
+        // Every integer below 2^17 (the azimuth and range bins) with its neighbours and halves,
+        // a sweep of bit patterns up to 2^23; f64 near every half cell and across the range.
+        for n in 0..131_072u32 {
+            let x = n as f32;
+            for y in [
+                x,
+                x + 0.5,
+                f32::from_bits(x.to_bits() + 1),
+                f32::from_bits(x.to_bits().saturating_sub(1)),
+            ] {
+                assert_eq!(floor_f32(y), y as u32, "floor_f32({y:e})");
+            }
+        }
+        let mut bits = 0u32;
+        while f32::from_bits(bits) < 8_388_608.0 {
+            let x = f32::from_bits(bits);
+            assert_eq!(floor_f32(x), x as u32, "floor_f32({x:e})");
+            bits += 997;
+        }
+        for k in 0..=2002u32 {
+            for d in [-1e-12f64, -1e-15, 0.0, 1e-15, 1e-12, 0.25, 0.5, 0.75] {
+                let x = (f64::from(k) * 0.5 + d).max(0.0);
+                assert_eq!(floor_f64(x), x as u64, "floor_f64({x:e})");
+                let y = f64::from_bits(x.to_bits().wrapping_sub(1)).max(0.0);
+                assert_eq!(floor_f64(y), y as u64, "floor_f64({y:e})");
+            }
+        }
+        let mut x = 1e-300f64;
+        while x < 4.0e15 {
+            assert_eq!(floor_f64(x), x as u64, "floor_f64({x:e})");
+            x *= 1.0001;
+        }
+    }
 
     #[test]
     fn sensor_origin_is_in_the_sensor_cell() {

@@ -1,7 +1,7 @@
 //! The reusable grid mapper: computes the five layers of one scan after another into storage
 //! it was given once, allocating nothing.
 
-use crate::geometry::{grid_coords, CELLS, COLS, ROWS};
+use crate::geometry::{floor_f64, grid_coords, CELLS, COLS, ROWS};
 use crate::layers::{GridLayers, Layer, ScanStats, LAYERS_LEN};
 use crate::parallel::exact_ray;
 use crate::points::{PointChunk, StridedPoints, CHUNK};
@@ -299,8 +299,11 @@ impl<'a> Sparse<'a> {
                 let (u, v) = grid_coords(f64::from(c.x[k]), f64::from(c.y[k]));
                 let within = (u >= 0.0) & (u < COLS as f64) & (v >= 0.0) & (v < ROWS as f64);
                 let ok = c.finite(k);
-                // In bounds when `within`: below CELLS, which fits a u32.
-                let at = (v as u32).wrapping_mul(COLS as u32).wrapping_add(u as u32);
+                // In bounds when `within`: below CELLS, which fits a u32. (`floor_f64` of the
+                // clamped coordinates is their cast, and vectorises.)
+                let col = floor_f64(u.clamp(0.0, COLS as f64)) as u32;
+                let row = floor_f64(v.clamp(0.0, ROWS as f64)) as u32;
+                let at = row.wrapping_mul(COLS as u32).wrapping_add(col);
                 // No cell for a point that is not finite or lies outside: past the last.
                 *cell = if ok & within { at } else { u32::MAX };
                 *height = (offset + f64::from(c.z[k])) as f32;

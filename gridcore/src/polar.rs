@@ -16,7 +16,7 @@
 //! them. Heights are the minimum over the overlapping bins of each bin's lowest passing height
 //! (NaN where the rounded count is 0).
 
-use crate::geometry::{CellIndex, CELLS, CELL_SIZE_M, X_MIN_M, Y_MAX_M};
+use crate::geometry::{floor_f32, CellIndex, CELLS, CELL_SIZE_M, X_MIN_M, Y_MAX_M};
 use crate::points::{PointChunk, StridedPoints, CHUNK};
 use crate::Error;
 
@@ -752,9 +752,9 @@ pub(crate) fn add_rays_to(bins: &mut [f32], tables: &Tables<'_>, points: &Stride
     let mut index = [0u32; CHUNK];
     let mut slope = [0.0f32; CHUNK];
     let azimuth_bins = cfg.azimuth_bins as f32;
-    // All fit an i32: `check` keeps the plane's bins below 2^22.
-    let last_azimuth = cfg.azimuth_bins as i32 - 1;
-    let last_range = cfg.range_bins() as i32;
+    // Whole numbers below 2^22 after `check`, exact in f32.
+    let last_azimuth = (cfg.azimuth_bins - 1) as f32;
+    let last_range = cfg.range_bins() as f32;
     let (sectors, _) = tables.sectors.as_chunks::<2>();
     let Some(last_sector) = sectors.len().checked_sub(1) else {
         return;
@@ -763,9 +763,10 @@ pub(crate) fn add_rays_to(bins: &mut [f32], tables: &Tables<'_>, points: &Stride
         for (k, (i, s)) in index.iter_mut().zip(slope.iter_mut()).enumerate() {
             let (x, y) = (c.x[k], c.y[k]);
             let r = sqrtf(x * x + y * y);
-            // The bin of `polar_bin`, in i32 (the float casts saturate alike).
-            let a = ((azimuth_turns(x, y) * azimuth_bins) as i32).min(last_azimuth);
-            let j = ((r / cfg.range_bin_m) as i32).min(last_range);
+            // The bin of `polar_bin`: both clamped below 2^23 first, where `floor_f32` is the
+            // cast (and min commutes with floor for the whole-number bounds).
+            let a = floor_f32((azimuth_turns(x, y) * azimuth_bins).clamp(0.0, last_azimuth)) as i32;
+            let j = floor_f32((r / cfg.range_bin_m).min(last_range)) as i32;
             // Its plane bin: a range past the sector's kept bins goes to its overflow row.
             let [start, reach] = sectors[((a / SECTOR as i32) as usize).min(last_sector)];
             let row = j.min(reach.to_bits() as i32);
