@@ -134,20 +134,18 @@ impl<B: AsRef<[u16]> + AsMut<[u16]>> ClassCounts<B> {
         // By chunks, in two passes (see `PointChunk`): every point's counter, then the
         // increments.
         let mut counter = [0u32; CHUNK];
-        let mut label = [0u32; CHUNK];
+        let mut class = [0u32; CHUNK];
+        let mut cell = [0u32; CHUNK];
         let (want_static, want_moving) = match select {
             Select::All => (true, true),
             Select::Static => (true, false),
             Select::Moving => (false, true),
         };
         PointChunk::new().for_each(points, |c, start| {
+            // Three loops, each simple enough to vectorise: the classes (UNLABELED for a point
+            // not counted), the cells (u32::MAX outside the grid), then the counters.
             let labels = labels.get(start..).unwrap_or(&[]);
-            for (l, &v) in label.iter_mut().zip(labels) {
-                *l = v;
-            }
-            let (mut wanted, mut counted) = (0, 0);
-            for (k, (counter, &label)) in counter.iter_mut().zip(label.iter()).enumerate() {
-                let class = map.class_of(label);
+            for (k, (class, &label)) in class.iter_mut().zip(labels).enumerate() {
                 let selected = if LabelMap::is_moving(label) {
                     want_moving
                 } else {
@@ -155,22 +153,29 @@ impl<B: AsRef<[u16]> + AsMut<[u16]>> ClassCounts<B> {
                 };
                 // The layers' rule for which points count (`Point::is_finite`), so that no cell
                 // gets a label that every layer shows as empty.
-                let ok = (class != UNLABELED) & selected & c.finite(k) & (k < c.len);
+                let ok = selected & c.finite(k);
+                *class = u32::from(if ok { map.class_of(label) } else { UNLABELED });
+            }
+            for (k, cell) in cell.iter_mut().enumerate() {
                 let (px, py, pz) = (c.x[k], c.y[k], c.z[k]);
                 let x = a[0] * px + a[1] * py + a[2] * pz + a[3];
                 let y = b[0] * px + b[1] * py + b[2] * pz + b[3];
                 // `cell_of`, without a branch.
                 let (u, v) = grid_coords(f64::from(x), f64::from(y));
                 let within = (u >= 0.0) & (u < COLS as f64) & (v >= 0.0) & (v < ROWS as f64);
-                // Below CLASS_COUNTS_LEN when `within` (`floor_f64` of the clamped coordinates
-                // is their cast, and vectorises).
+                // `floor_f64` of the clamped coordinates is their cast, and vectorises.
                 let col = floor_f64(u.clamp(0.0, COLS as f64)) as u32;
                 let row = floor_f64(v.clamp(0.0, ROWS as f64)) as u32;
-                let cell = row.wrapping_mul(COLS as u32).wrapping_add(col);
-                let at = cell
-                    .wrapping_mul(CLASSES as u32)
-                    .wrapping_add(u32::from(class));
-                // Past every counter for a point not counted.
+                let at = row.wrapping_mul(COLS as u32).wrapping_add(col);
+                *cell = if within { at } else { u32::MAX };
+            }
+            let (mut wanted, mut counted) = (0, 0);
+            let each = counter.iter_mut().zip(class.iter().zip(cell.iter()));
+            for (k, (counter, (&class, &cell))) in each.enumerate() {
+                let ok = (class != u32::from(UNLABELED)) & (k < c.len);
+                let within = cell != u32::MAX;
+                // Below CLASS_COUNTS_LEN when counted; past every counter otherwise.
+                let at = cell.wrapping_mul(CLASSES as u32).wrapping_add(class);
                 *counter = if ok & within { at } else { u32::MAX };
                 wanted += usize::from(ok);
                 counted += usize::from(ok & within);

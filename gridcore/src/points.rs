@@ -237,33 +237,56 @@ impl PointChunk {
     /// [`CHUNK`] at a time (the last chunk may hold fewer).
     #[inline(always)]
     pub(crate) fn for_each(&mut self, points: &StridedPoints<'_>, mut f: impl FnMut(&Self, usize)) {
-        let l = points.layout;
-        // Record by record (`chunks`, not `chunks_exact`: the last record may end after its last
-        // field); `stride >= 4` after `check`, `max` only keeps `chunks` from panicking.
-        let mut records = points.data.chunks(l.stride.max(1)).take(points.count);
         let mut start = 0;
-        loop {
-            let fields = self
-                .x
-                .iter_mut()
-                .zip(self.y.iter_mut())
-                .zip(self.z.iter_mut().zip(self.intensity.iter_mut()));
-            let mut n = 0;
-            // The fields first: `zip` takes no record once they run out.
-            for (((x, y), (z, i)), rec) in fields.zip(records.by_ref()) {
-                *x = read_f32(rec, l.x);
-                *y = read_f32(rec, l.y);
-                *z = read_f32(rec, l.z);
-                *i = read_f32(rec, l.intensity);
-                n += 1;
-            }
-            if n == 0 {
+        while start < points.len() {
+            self.len = self.fill(points, start);
+            if self.len == 0 {
                 break;
             }
-            self.len = n;
             f(self, start);
-            start += n;
+            start += self.len;
         }
+    }
+
+    /// Copies the fields of up to [`CHUNK`] points from point `start` on; returns how many.
+    #[inline(always)]
+    fn fill(&mut self, points: &StridedPoints<'_>, start: usize) -> usize {
+        let l = points.layout;
+        let n = points.count.saturating_sub(start).min(CHUNK);
+        let fields = self
+            .x
+            .iter_mut()
+            .zip(self.y.iter_mut())
+            .zip(self.z.iter_mut().zip(self.intensity.iter_mut()));
+        if l == PointLayout::KITTI {
+            // KITTI's records (a .bin file, the common case) as fixed-size arrays: no length
+            // check per field.
+            let bytes = points
+                .data
+                .get(start.saturating_mul(16)..(start + n).saturating_mul(16))
+                .unwrap_or(&[]);
+            let (records, _) = bytes.as_chunks::<16>();
+            let at =
+                |r: &[u8; 16], o: usize| f32::from_ne_bytes([r[o], r[o + 1], r[o + 2], r[o + 3]]);
+            for (((x, y), (z, i)), r) in fields.zip(records) {
+                [*x, *y, *z, *i] = [at(r, 0), at(r, 4), at(r, 8), at(r, 12)];
+            }
+            return records.len();
+        }
+        // Record by record (`chunks`, not `chunks_exact`: the last record may end after its last
+        // field); `stride >= 4` after `check`, `max` only keeps `chunks` from panicking.
+        let bytes = points
+            .data
+            .get(start.saturating_mul(l.stride)..)
+            .unwrap_or(&[]);
+        let records = bytes.chunks(l.stride.max(1)).take(n);
+        let mut copied = 0;
+        for (((x, y), (z, i)), rec) in fields.zip(records) {
+            let at = |off| read_f32(rec, off);
+            [*x, *y, *z, *i] = [at(l.x), at(l.y), at(l.z), at(l.intensity)];
+            copied += 1;
+        }
+        copied
     }
 
     /// Whether point `k` is finite (see [`Point::is_finite`]), for every `k` below [`CHUNK`].
