@@ -800,6 +800,22 @@ pub(crate) fn merge_bins(dst: &mut [f32], src: &[f32]) {
     }
 }
 
+/// `(acc + 0.5) as i32 as f32` (the estimate rounded to whole rays) without the saturating
+/// cast, which compiles to scalar code with branches: below 2^23 by [`floor_f32`], above it
+/// `acc + 0.5` is whole already, and the cast's saturation at `i32::MAX` (2^31 as f32) and its
+/// 0 for NaN are kept. For `acc >= 0` (a sum of products of non-negative weights and factors)
+/// or NaN; a negative `acc` would give 0.
+#[inline(always)]
+fn round_rays(acc: f32) -> f32 {
+    let x = acc + 0.5;
+    let x = if x >= 0.0 { x } else { 0.0 };
+    if x < 8_388_608.0 {
+        floor_f32(x) as i32 as f32
+    } else {
+        x.min(2_147_483_648.0)
+    }
+}
+
 /// Remaps the cells from block `first_block` on (cell `first_block * BLOCK_CELLS`, for
 /// `observability.len()` cells) from the bin values `values` (after [`PolarGrid::finish`])
 /// through `lut` into the two planes' parts.
@@ -841,8 +857,7 @@ pub(crate) fn remap_cells<E: AsRef<[u32]>>(
         for ((obs, minh), (&acc, &low)) in cells.zip(acc.iter().zip(low.iter())) {
             // The exact layer counts whole rays: round the estimate to one. A cell estimated at
             // no ray has no observed height either.
-            // (acc >= 0 and far below 2^31: a signed cast is exact and cheap.)
-            *obs = (acc + 0.5) as i32 as f32;
+            *obs = round_rays(acc);
             *minh = if acc >= 0.5 { low } else { f32::NAN };
         }
     }
@@ -852,6 +867,35 @@ pub(crate) fn remap_cells<E: AsRef<[u32]>>(
 mod tests {
     use super::*;
     use std::vec;
+
+    #[test]
+    fn rays_round_as_the_cast_does() {
+        let mut cases = vec![
+            0.0f32,
+            0.49999997,
+            0.5,
+            1.5,
+            2.5,
+            8_388_607.5,
+            8_388_608.0,
+            3e9,
+            1e30,
+        ];
+        cases.extend([f32::NAN, f32::INFINITY, -0.0, f32::MIN_POSITIVE]);
+        let mut bits = 0u32;
+        while bits < 0x7f80_0000 {
+            cases.push(f32::from_bits(bits));
+            bits += 4099;
+        }
+        for acc in cases {
+            let want = (acc + 0.5) as i32 as f32;
+            assert_eq!(
+                round_rays(acc).to_bits(),
+                want.to_bits(),
+                "round_rays({acc:e})"
+            );
+        }
+    }
 
     #[test]
     fn every_grid_point_falls_into_a_kept_range_bin() {
