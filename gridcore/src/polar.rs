@@ -837,6 +837,8 @@ pub(crate) fn remap_cells<E: AsRef<[u32]>>(
     let Some(last) = values.len().checked_sub(1) else {
         return;
     };
+    // In u32 (the gathers take 32-bit indices): the bins fit 22 bits.
+    let last = last.min(BIN_MASK as usize) as u32;
     let blocks = observability
         .chunks_mut(BLOCK_CELLS)
         .zip(min_observed.chunks_mut(BLOCK_CELLS));
@@ -848,7 +850,7 @@ pub(crate) fn remap_cells<E: AsRef<[u32]>>(
         for slot in block {
             for lane in 0..BLOCK_CELLS {
                 let p = slot[lane];
-                let [weight, lowest_height] = values[((p & BIN_MASK) as usize).min(last)];
+                let [weight, lowest_height] = values[(p & BIN_MASK).min(last) as usize];
                 acc[lane] += (p >> BIN_BITS) as f32 * weight;
                 low[lane] = low[lane].min(lowest_height);
             }
