@@ -140,7 +140,8 @@ where
         sp.reset();
         let stats = sp.bin(points);
         Sparse::rays(points, |x, y, z| exact_ray(obs, minh, offset, x, y, z));
-        self.touched = sp.finish();
+        sp.divide();
+        self.touched = sp.touched();
         Ok(stats)
     }
 
@@ -172,7 +173,8 @@ where
         let mut sp = Sparse::new(sparse, scratch, self.touched, offset);
         sp.reset();
         let stats = sp.bin(points);
-        self.touched = sp.finish();
+        sp.divide();
+        self.touched = sp.touched();
         grid.clear();
         grid.add_rays(points);
         grid.finish(self.config.height_offset_m + 0.0);
@@ -357,8 +359,8 @@ impl<'a> Sparse<'a> {
         }
     }
 
-    /// Divides the intensity sums by the counts; returns the number of touched cells.
-    pub(crate) fn finish(self) -> usize {
+    /// Divides the intensity sums by the counts (once, after [`Sparse::bin`]).
+    pub(crate) fn divide(&mut self) {
         for &i in self.touched.get(..self.n_touched).unwrap_or(&[]) {
             let i = i as usize;
             if let (Some(s), Some(&c)) = (self.planes.get_mut(i), self.counts.get(i)) {
@@ -367,6 +369,10 @@ impl<'a> Sparse<'a> {
                 }
             }
         }
+    }
+
+    /// Number of cells the scan touched.
+    pub(crate) fn touched(&self) -> usize {
         self.n_touched
     }
 }

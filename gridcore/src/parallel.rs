@@ -133,6 +133,7 @@ impl Task for ScanTask<'_> {
             } => {
                 sparse.reset();
                 *stats = sparse.bin(points);
+                sparse.divide();
             }
             ScanTask::ExactRays {
                 points,
@@ -409,7 +410,7 @@ where
             let c = merge_tasks(minh, &min_srcs[..m], parts, 1, Merge::Min, rest);
             parallel.run_tasks(&mut merges[..b + c]);
         }
-        self.touched = sparse.finish();
+        self.touched = sparse.touched();
         Ok(stats)
     }
 
@@ -508,7 +509,7 @@ where
             }
             sparse
         };
-        let touched = sparse.finish();
+        let touched = sparse.touched();
         // Phase 3: the suffix pass by bands of sectors, then the remap by bands of cells.
         {
             let sectors = config.sectors();
