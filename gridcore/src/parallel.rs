@@ -26,8 +26,8 @@ use crate::layers::ScanStats;
 use crate::mapper::{split, GridMapper, Planes, Sparse};
 use crate::points::StridedPoints;
 use crate::polar::{
-    add_rays_to, clear_bins, finish_sectors, merge_bins, remap_cells, Parts, PolarConfig,
-    PolarGrid, PolarLut, Tables, BLOCK_CELLS,
+    add_rays_to, clear_bins, finish_sectors, halves, remap_cells, Parts, PolarConfig, PolarGrid,
+    PolarLut, Tables, BLOCK_CELLS,
 };
 use crate::{Error, Mode};
 
@@ -78,6 +78,12 @@ pub fn parallel_extra_len(mode: Mode, parts: usize, polar: PolarConfig) -> Resul
 /// Values of a polar bin plane.
 fn plane_len(cfg: &PolarConfig) -> usize {
     2 * cfg.bins()
+}
+
+/// Splits `v` at `at` (or its end), `core::mem::take`-ing it.
+fn take_front<'a>(v: &mut &'a mut [f32], at: usize) -> (&'a mut [f32], &'a mut [f32]) {
+    let at = at.min(v.len());
+    core::mem::take(v).split_at_mut(at)
 }
 
 /// Splits `v` into `n` consecutive parts of nearly equal length, each a multiple of `align`
@@ -179,12 +185,10 @@ pub(crate) fn exact_ray(obs: &mut [f32], minh: &mut [f32], offset: f64, x: f32, 
 /// How a merge combines values.
 #[derive(Clone, Copy)]
 enum Merge {
-    /// Observability: counts summed.
+    /// Observability, or a polar plane's ray counts: summed.
     Sum,
-    /// Min observed height: the minimum.
+    /// Min observed height, or a polar plane's slopes: the minimum.
     Min,
-    /// A polar bin plane's ray ends: counts summed, slopes the minimum.
-    RayEnds,
 }
 
 /// Phase 2: one band of the other runs' planes merged into the first run's.
@@ -222,7 +226,6 @@ impl Task for MergeTask<'_> {
                         *d = d.min(s);
                     }
                 }
-                Merge::RayEnds => merge_bins(self.dst, src),
             }
         }
     }
@@ -257,7 +260,9 @@ fn merge_tasks<'a>(
 /// Phase 3 (polar): the suffix pass over one band of sectors or the remap of one band of cells.
 enum PolarTask<'a, E> {
     Finish {
-        plane: &'a mut [f32],
+        /// The band's parts of the plane's two halves (see `polar::halves`).
+        first: &'a mut [f32],
+        second: &'a mut [f32],
         tables: Tables<'a>,
         sectors: core::ops::Range<usize>,
         height_offset: f32,
@@ -284,11 +289,12 @@ impl<E: AsRef<[u32]> + Sync> Task for PolarTask<'_, E> {
                 minh,
             } => remap_cells(lut, values, *first_block, obs, minh),
             PolarTask::Finish {
-                plane,
+                first,
+                second,
                 tables,
                 sectors,
                 height_offset,
-            } => finish_sectors(plane, tables, sectors.clone(), *height_offset),
+            } => finish_sectors(first, second, tables, sectors.clone(), *height_offset),
             PolarTask::Done => {}
         }
     }
@@ -503,9 +509,18 @@ where
                 }
             }
             if m > 0 {
-                let mut merges: [MergeTask<'_>; MAX_PARTS] = Default::default();
-                let b = merge_tasks(main, &srcs[..m], parts, 2, Merge::RayEnds, &mut merges);
-                parallel.run_tasks(&mut merges[..b]);
+                // Half by half: the counts summed, the slopes the minimum.
+                let (counts, slopes) = halves(main);
+                let mut count_srcs: [&[f32]; MAX_PARTS] = [&[]; MAX_PARTS];
+                let mut slope_srcs: [&[f32]; MAX_PARTS] = [&[]; MAX_PARTS];
+                for ((c, sl), src) in count_srcs.iter_mut().zip(slope_srcs.iter_mut()).zip(srcs) {
+                    (*c, *sl) = src.split_at(src.len() / 2);
+                }
+                let mut merges: [MergeTask<'_>; 2 * MAX_PARTS] = Default::default();
+                let b = merge_tasks(counts, &count_srcs[..m], parts, 1, Merge::Sum, &mut merges);
+                let (_, rest) = merges.split_at_mut(b);
+                let c = merge_tasks(slopes, &slope_srcs[..m], parts, 1, Merge::Min, rest);
+                parallel.run_tasks(&mut merges[..b + c]);
             }
             sparse
         };
@@ -515,17 +530,20 @@ where
             let sectors = config.sectors();
             let mut finishes: [PolarTask<'_, E>; MAX_PARTS] =
                 core::array::from_fn(|_| PolarTask::Done);
-            let mut rest = &mut *plane;
+            let (mut rest_first, mut rest_second) = halves(plane);
             let mut done = tables.sector_start(0);
             for (k, task) in finishes.iter_mut().enumerate().take(parts) {
                 let band = sectors * k / parts..sectors * (k + 1) / parts;
                 let end = tables.sector_start(band.end);
-                let at = (2 * end.saturating_sub(done)).min(rest.len());
-                let (head, tail) = core::mem::take(&mut rest).split_at_mut(at);
-                rest = tail;
+                let at = end.saturating_sub(done);
+                let (first, tail) = take_front(&mut rest_first, at);
+                rest_first = tail;
+                let (second, tail) = take_front(&mut rest_second, at);
+                rest_second = tail;
                 done = end;
                 *task = PolarTask::Finish {
-                    plane: head,
+                    first,
+                    second,
                     tables,
                     sectors: band,
                     height_offset,

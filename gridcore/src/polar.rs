@@ -492,8 +492,8 @@ impl CellScratch {
 /// Per-mapper polar accumulation state, in caller-provided `f32` storage of
 /// [`PolarGrid::required_len`] values.
 ///
-/// Layout: the bin plane (two values per polar bin, see [`PolarConfig::bins`] for its sectors),
-/// then the per-azimuth and per-range factor tables and the sector table (two values per
+/// Layout: the bin plane in two halves (a value per polar bin in each, the bins by the sectors
+/// of [`PolarConfig::bins`]), then the per-azimuth and per-range factor tables and the sector table (two values per
 /// sector: where it starts in the plane and how many range bins it keeps, as `u32` bits).
 #[derive(Debug)]
 pub struct PolarGrid<B> {
@@ -507,13 +507,14 @@ pub struct PolarGrid<B> {
 /// Views of a polar grid's storage.
 ///
 /// The bin plane holds one of two things, by phase of the scan. While rays are added
-/// ([`PolarGrid::add_rays`]) each bin holds its *ray ends*: `(rays ending here, steepest slope
-/// z / r among them)`. [`PolarGrid::finish`] turns them, in place, into *bin values*: `(weight
-/// factor: passing rays x azimuth factor x range factor, lowest passing height [m])`, which
-/// [`PolarGrid::remap`] reads; [`PolarGrid::clear`] resets them to empty ray ends before the next
-/// scan.
+/// ([`PolarGrid::add_rays`]) each bin holds its *ray ends*: rays ending here (first half),
+/// steepest slope z / r among them (second half). [`PolarGrid::finish`] turns them, in place,
+/// into *bin values*: the weight factor (passing rays x azimuth factor x range factor) and the
+/// lowest passing height [m], which [`PolarGrid::remap`] reads (two gathers with one index
+/// where the target has them); [`PolarGrid::clear`] resets them to empty ray ends before the
+/// next scan.
 pub(crate) struct Parts<'a> {
-    /// Two values per bin: ray ends before `finish`, bin values after (see above).
+    /// The two halves: ray ends before `finish`, bin values after (see above).
     pub(crate) bins: &'a mut [f32],
     /// The factors and the sector table, read-only during a scan.
     pub(crate) tables: Tables<'a>,
@@ -635,7 +636,8 @@ impl<B: AsRef<[f32]> + AsMut<[f32]>> PolarGrid<B> {
     pub(crate) fn finish(&mut self, height_offset: f32) {
         let Parts { bins, tables } = self.parts();
         let sectors = tables.config.sectors();
-        finish_sectors(bins, &tables, 0..sectors, height_offset);
+        let (first, second) = halves(bins);
+        finish_sectors(first, second, &tables, 0..sectors, height_offset);
     }
 
     /// Writes the remapped observability and min observed height planes. The plane keeps its
@@ -676,10 +678,12 @@ impl Tables<'_> {
     }
 }
 
-/// The suffix pass (see [`PolarGrid::finish`]) over the sectors `sectors`, whose bins `plane`
-/// holds from the first sector's start on.
+/// The suffix pass (see [`PolarGrid::finish`]) over the sectors `sectors`, whose bins the two
+/// halves' parts `first` (counts, then weights) and `second` (slopes, then heights) hold from
+/// the first sector's start on.
 pub(crate) fn finish_sectors(
-    plane: &mut [f32],
+    first: &mut [f32],
+    second: &mut [f32],
     tables: &Tables<'_>,
     sectors: core::ops::Range<usize>,
     height_offset: f32,
@@ -690,8 +694,10 @@ pub(crate) fn finish_sectors(
     for s in sectors {
         let (start, reach) = tables.sector(s);
         let width = cfg.sector_width(s);
-        let at = 2 * start.saturating_sub(base);
-        let Some(block) = plane.get_mut(at..at + 2 * SECTOR * (reach + 1)) else {
+        let at = start.saturating_sub(base);
+        let rows = at..at + SECTOR * (reach + 1);
+        let (Some(counts), Some(slopes)) = (first.get_mut(rows.clone()), second.get_mut(rows))
+        else {
             return;
         };
         let azimuth_factor = tables
@@ -700,19 +706,16 @@ pub(crate) fn finish_sectors(
             .unwrap_or(&[]);
         let mut passing = [0.0f32; SECTOR];
         let mut steepest = [f32::NAN; SECTOR];
-        let mut rows = block.chunks_exact_mut(2 * SECTOR).rev();
+        let mut rows = counts
+            .chunks_exact_mut(SECTOR)
+            .zip(slopes.chunks_exact_mut(SECTOR))
+            .rev();
         // The overflow row seeds the accumulators: rays that pass every kept range bin.
-        if let Some(over) = rows.next() {
-            for ((p, st), o) in passing
-                .iter_mut()
-                .zip(steepest.iter_mut())
-                .zip(over.chunks_exact(2))
-            {
-                *p = o[0];
-                *st = o[1];
-            }
+        if let Some((over_counts, over_slopes)) = rows.next() {
+            passing.copy_from_slice(over_counts);
+            steepest.copy_from_slice(over_slopes);
         }
-        for (row, j) in rows.zip((0..reach).rev()) {
+        for ((weights, heights), j) in rows.zip((0..reach).rev()) {
             let range_factor = tables.range_factor.get(j).copied().unwrap_or(0.0);
             let r_in = j as f32 * dr;
             let r_out = r_in + dr;
@@ -720,14 +723,13 @@ pub(crate) fn finish_sectors(
                 .iter_mut()
                 .zip(steepest.iter_mut())
                 .zip(azimuth_factor.iter());
-            for (bin, ((passing, steepest), &azimuth_factor)) in row.chunks_exact_mut(2).zip(acc) {
+            let bins = weights.iter_mut().zip(heights.iter_mut());
+            for ((weight, height), ((passing, steepest), &azimuth_factor)) in bins.zip(acc) {
                 // Ray ends in, bin values out (the same two slots).
-                let (ending, ending_slope) = (bin[0], bin[1]);
+                let (ending, ending_slope) = (*weight, *height);
                 let r = if *steepest < 0.0 { r_out } else { r_in };
-                let weight = *passing * azimuth_factor * range_factor;
-                let lowest_height = height_offset + *steepest * r;
-                bin[0] = weight;
-                bin[1] = lowest_height;
+                *weight = *passing * azimuth_factor * range_factor;
+                *height = height_offset + *steepest * r;
                 *passing += ending;
                 *steepest = steepest.min(ending_slope);
             }
@@ -735,12 +737,19 @@ pub(crate) fn finish_sectors(
     }
 }
 
-/// Empties a bin plane (or a part of one that starts at a bin): no ray, no slope.
-pub(crate) fn clear_bins(bins: &mut [f32]) {
-    for p in bins.chunks_exact_mut(2) {
-        p[0] = 0.0;
-        p[1] = f32::NAN;
-    }
+/// The two halves of a bin plane: per bin a count (a weight after the suffix pass), then per
+/// bin a slope (a height).
+pub(crate) fn halves(plane: &mut [f32]) -> (&mut [f32], &mut [f32]) {
+    let n = plane.len() / 2;
+    let (first, second) = plane.split_at_mut(n);
+    (first, second.get_mut(..n).unwrap_or(&mut []))
+}
+
+/// Empties a bin plane: no ray, no slope.
+pub(crate) fn clear_bins(plane: &mut [f32]) {
+    let (counts, slopes) = halves(plane);
+    counts.fill(0.0);
+    slopes.fill(f32::NAN);
 }
 
 /// Adds the rays of the finite points of `points` to the ray ends of `bins`, a plane with the
@@ -759,6 +768,7 @@ pub(crate) fn add_rays_to(bins: &mut [f32], tables: &Tables<'_>, points: &Stride
     let Some(last_sector) = sectors.len().checked_sub(1) else {
         return;
     };
+    let (counts, slopes) = halves(bins);
     PointChunk::new().for_each(points, |c, _| {
         for (k, (i, s)) in index.iter_mut().zip(slope.iter_mut()).enumerate() {
             let (x, y) = (c.x[k], c.y[k]);
@@ -781,23 +791,13 @@ pub(crate) fn add_rays_to(bins: &mut [f32], tables: &Tables<'_>, points: &Stride
             *s = c.z[k] / r;
         }
         for (&i, &s) in index.iter().zip(slope.iter()).take(c.len) {
-            let i = 2 * i as usize;
-            if let Some([count, steepest]) = bins.get_mut(i..i.wrapping_add(2)) {
+            let i = i as usize;
+            if let (Some(count), Some(steepest)) = (counts.get_mut(i), slopes.get_mut(i)) {
                 *count += 1.0;
                 *steepest = steepest.min(s);
             }
         }
     });
-}
-
-/// Adds the ray ends of `src` into `dst` (two parts of planes that start at the same bin):
-/// counts summed, steepest slopes the minimum. Counts are whole numbers far below 2^24, so the
-/// sums are exact and the result does not depend on how rays were split between planes.
-pub(crate) fn merge_bins(dst: &mut [f32], src: &[f32]) {
-    for (d, s) in dst.chunks_exact_mut(2).zip(src.chunks_exact(2)) {
-        d[0] += s[0];
-        d[1] = d[1].min(s[1]);
-    }
 }
 
 /// `(acc + 0.5) as i32 as f32` (the estimate rounded to whole rays) without the saturating
@@ -831,10 +831,10 @@ pub(crate) fn remap_cells<E: AsRef<[u32]>>(
 ) {
     let (offsets, slots) = lut.offsets_and_slots();
     let offsets = offsets.get(first_block..).unwrap_or(&[]);
-    let (values, _) = values.as_chunks::<2>();
+    let (weights, heights) = values.split_at(values.len() / 2);
     // Clamping a bin to the plane keeps the gathers free of bounds checks; only a table of
     // another configuration (refused before) could hold a bin past the plane.
-    let Some(last) = values.len().checked_sub(1) else {
+    let Some(last) = weights.len().min(heights.len()).checked_sub(1) else {
         return;
     };
     // In u32 (the gathers take 32-bit indices): the bins fit 22 bits.
@@ -850,7 +850,9 @@ pub(crate) fn remap_cells<E: AsRef<[u32]>>(
         for slot in block {
             for lane in 0..BLOCK_CELLS {
                 let p = slot[lane];
-                let [weight, lowest_height] = values[(p & BIN_MASK).min(last) as usize];
+                // Two gathers where the target has them: the halves share the index.
+                let i = (p & BIN_MASK).min(last) as usize;
+                let (weight, lowest_height) = (weights[i], heights[i]);
                 acc[lane] += (p >> BIN_BITS) as f32 * weight;
                 low[lane] = low[lane].min(lowest_height);
             }
@@ -956,18 +958,19 @@ mod tests {
         )
         .unwrap();
         let bins = cfg.bins();
+        // The plane's two halves: every bin's weight, then every bin's height.
         let mut values = vec![0.0f32; 2 * bins];
-        for (k, v) in values.chunks_exact_mut(2).enumerate() {
+        for k in 0..bins {
             let h = (k * 7919 % 1000) as f32 / 100.0 - 5.0;
-            v[0] = (k % 13) as f32 * 0.37;
-            v[1] = match k % 5 {
+            values[k] = (k % 13) as f32 * 0.37;
+            values[bins + k] = match k % 5 {
                 0 => f32::NAN,
                 1 => -1000.0 - k as f32,
                 _ => h,
             };
         }
         // Bin 0 (the padding of cells without entries) lowest of all.
-        values[1] = -1e6;
+        values[bins] = -1e6;
         let mut obs = vec![0.0f32; CELLS];
         let mut minh = vec![0.0f32; CELLS];
         remap_cells(&lut, &values, 0, &mut obs, &mut minh);
@@ -980,9 +983,9 @@ mod tests {
             let (mut acc, mut low) = (0.0f32, f32::NAN);
             for (&bin, &sum) in scratch.bins.iter().zip(scratch.sums.iter()).take(n) {
                 let w = ((f64::from(sum) * inv * WEIGHT_SCALE + 0.5) as u32).min(WEIGHT_MASK);
-                let i = 2 * bin as usize;
+                let i = bin as usize;
                 acc += w as f32 * values[i];
-                low = low.min(values[i + 1]);
+                low = low.min(values[bins + i]);
             }
             let rays = (acc + 0.5) as i32 as f32;
             let h = if acc >= 0.5 { low } else { f32::NAN };
