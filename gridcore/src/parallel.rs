@@ -231,18 +231,34 @@ impl Task for MergeTask<'_> {
     }
 }
 
+/// Phase 2: merges `sums` into `sum` (summed) and `mins` into `min` (the minimum), each a plane
+/// or half-plane per other run, as long as its destination, by `parts` bands of each.
+fn merge_runs<P: Parallel>(
+    sum: &mut [f32],
+    sums: &[&[f32]],
+    min: &mut [f32],
+    mins: &[&[f32]],
+    parts: usize,
+    parallel: &P,
+) {
+    let mut merges: [MergeTask<'_>; 2 * MAX_PARTS] = Default::default();
+    let b = merge_tasks(sum, sums, parts, Merge::Sum, &mut merges);
+    let (_, rest) = merges.split_at_mut(b);
+    let c = merge_tasks(min, mins, parts, Merge::Min, rest);
+    parallel.run_tasks(&mut merges[..b + c]);
+}
+
 /// Fills `out` with the tasks that merge `srcs` (planes as long as `dst`) into `dst` by `op`,
-/// in `parts` bands of whole multiples of `align` values; returns how many it filled.
+/// in `parts` bands; returns how many it filled.
 fn merge_tasks<'a>(
     dst: &'a mut [f32],
     srcs: &[&'a [f32]],
     parts: usize,
-    align: usize,
     op: Merge,
     out: &mut [MergeTask<'a>],
 ) -> usize {
     let mut dsts: [&mut [f32]; MAX_PARTS] = Default::default();
-    let b = bands(dst, parts, align, &mut dsts).min(out.len());
+    let b = bands(dst, parts, 1, &mut dsts).min(out.len());
     let mut start = 0;
     for (task, d) in out.iter_mut().zip(dsts.iter_mut()).take(b) {
         let len = d.len();
@@ -410,11 +426,7 @@ where
             }
         }
         if m > 0 {
-            let mut merges: [MergeTask<'_>; 2 * MAX_PARTS] = Default::default();
-            let b = merge_tasks(obs, &obs_srcs[..m], parts, 1, Merge::Sum, &mut merges);
-            let (_, rest) = merges.split_at_mut(b);
-            let c = merge_tasks(minh, &min_srcs[..m], parts, 1, Merge::Min, rest);
-            parallel.run_tasks(&mut merges[..b + c]);
+            merge_runs(obs, &obs_srcs[..m], minh, &min_srcs[..m], parts, parallel);
         }
         self.touched = sparse.touched();
         Ok(stats)
@@ -516,11 +528,14 @@ where
                 for ((c, sl), src) in count_srcs.iter_mut().zip(slope_srcs.iter_mut()).zip(srcs) {
                     (*c, *sl) = src.split_at(src.len() / 2);
                 }
-                let mut merges: [MergeTask<'_>; 2 * MAX_PARTS] = Default::default();
-                let b = merge_tasks(counts, &count_srcs[..m], parts, 1, Merge::Sum, &mut merges);
-                let (_, rest) = merges.split_at_mut(b);
-                let c = merge_tasks(slopes, &slope_srcs[..m], parts, 1, Merge::Min, rest);
-                parallel.run_tasks(&mut merges[..b + c]);
+                merge_runs(
+                    counts,
+                    &count_srcs[..m],
+                    slopes,
+                    &slope_srcs[..m],
+                    parts,
+                    parallel,
+                );
             }
             sparse
         };
