@@ -6,7 +6,7 @@
 //! to the lower class id; a cell with no labelled point is [`UNLABELED`].
 
 use crate::geometry::{floor_f64, grid_coords, CELLS, COLS, ROWS};
-use crate::labels::{LabelMap, CLASSES, CLASS_WEIGHTS, UNLABELED};
+use crate::labels::{LabelMap, CLASSES, CLASS_WEIGHTS, RAW_LABELS, UNLABELED};
 use crate::points::{PointChunk, StridedPoints, CHUNK};
 use crate::Error;
 use nalgebra::Isometry3;
@@ -141,20 +141,30 @@ impl<B: AsRef<[u16]> + AsMut<[u16]>> ClassCounts<B> {
             Select::Static => (true, false),
             Select::Moving => (false, true),
         };
+        // Per raw label, its class if `select` takes it, else UNLABELED; the last entry for
+        // every raw label the map does not cover.
+        let mut wanted = [UNLABELED; RAW_LABELS + 1];
+        for (raw, w) in wanted.iter_mut().enumerate().take(RAW_LABELS) {
+            let label = raw as u32;
+            let selected = if LabelMap::is_moving(label) {
+                want_moving
+            } else {
+                want_static
+            };
+            if selected {
+                *w = map.class_of(label);
+            }
+        }
         PointChunk::new().for_each(points, |c, start| {
             // Three loops, each simple enough to vectorise: the classes (UNLABELED for a point
             // not counted), the cells (u32::MAX outside the grid), then the counters.
             let labels = labels.get(start..).unwrap_or(&[]);
             for (k, (class, &label)) in class.iter_mut().zip(labels).enumerate() {
-                let selected = if LabelMap::is_moving(label) {
-                    want_moving
-                } else {
-                    want_static
-                };
+                let raw = ((label & 0xffff) as usize).min(RAW_LABELS);
                 // The layers' rule for which points count (`Point::is_finite`), so that no cell
                 // gets a label that every layer shows as empty.
-                let ok = selected & c.finite(k);
-                *class = u32::from(if ok { map.class_of(label) } else { UNLABELED });
+                let ok = c.finite(k);
+                *class = u32::from(if ok { wanted[raw] } else { UNLABELED });
             }
             for (k, cell) in cell.iter_mut().enumerate() {
                 let (px, py, pz) = (c.x[k], c.y[k], c.z[k]);
