@@ -123,10 +123,10 @@ where
         (self.layers, self.scratch)
     }
 
-    /// Computes all five layers of `points` with exact ray casting. Fails only with
-    /// [`Error::BufferTooShort`] when the storage has shrunk since [`GridMapper::new`].
-    pub fn compute_exact(&mut self, points: &StridedPoints<'_>) -> Result<ScanStats, Error> {
-        // `+ 0.0`: a -0.0 offset is +0.0, so no height is -0.0 (see `parallel`).
+    /// The storage of one scan, checked: the sparse layers over the previous scan's touched
+    /// cells, the two dense planes and the height offset in f64. (`+ 0.0`: a -0.0 offset is
+    /// +0.0, so no height is -0.0; see `parallel`.)
+    pub(crate) fn scan(&mut self) -> Result<Scan<'_>, Error> {
         let offset = f64::from(self.config.height_offset_m) + 0.0;
         let Planes {
             sparse,
@@ -134,9 +134,25 @@ where
             minh,
             scratch,
         } = split(&mut self.layers, &mut self.scratch)?;
+        Ok(Scan {
+            sparse: Sparse::new(sparse, scratch, self.touched, offset),
+            obs,
+            minh,
+            offset,
+        })
+    }
+
+    /// Computes all five layers of `points` with exact ray casting. Fails only with
+    /// [`Error::BufferTooShort`] when the storage has shrunk since [`GridMapper::new`].
+    pub fn compute_exact(&mut self, points: &StridedPoints<'_>) -> Result<ScanStats, Error> {
+        let Scan {
+            sparse: mut sp,
+            obs,
+            minh,
+            offset,
+        } = self.scan()?;
         obs.fill(0.0);
         minh.fill(f32::NAN);
-        let mut sp = Sparse::new(sparse, scratch, self.touched, offset);
         sp.reset();
         let stats = sp.bin(points);
         Sparse::rays(points, |x, y, z| exact_ray(obs, minh, offset, x, y, z));
@@ -163,22 +179,22 @@ where
         }
         lut.check_storage()?;
         grid.check_storage()?;
-        let offset = f64::from(self.config.height_offset_m) + 0.0;
-        let Planes {
-            sparse,
+        let height_offset = self.config.height_offset_m + 0.0;
+        let Scan {
+            sparse: mut sp,
             obs,
             minh,
-            scratch,
-        } = split(&mut self.layers, &mut self.scratch)?;
-        let mut sp = Sparse::new(sparse, scratch, self.touched, offset);
+            ..
+        } = self.scan()?;
         sp.reset();
         let stats = sp.bin(points);
         sp.divide();
-        self.touched = sp.touched();
+        let touched = sp.touched();
         grid.clear();
         grid.add_rays(points);
-        grid.finish(self.config.height_offset_m + 0.0);
+        grid.finish(height_offset);
         grid.remap(lut, obs, minh);
+        self.touched = touched;
         Ok(stats)
     }
 
@@ -200,6 +216,14 @@ where
             (Mode::Polar, None) => Err(Error::InvalidConfig),
         }
     }
+}
+
+/// One scan's storage as [`GridMapper::scan`] hands it out.
+pub(crate) struct Scan<'a> {
+    pub(crate) sparse: Sparse<'a>,
+    pub(crate) obs: &'a mut [f32],
+    pub(crate) minh: &'a mut [f32],
+    pub(crate) offset: f64,
 }
 
 /// The storage of one scan, split into the parts each step writes.

@@ -23,7 +23,7 @@
 use crate::exact::trace;
 use crate::geometry::CELLS;
 use crate::layers::ScanStats;
-use crate::mapper::{split, GridMapper, Planes, Sparse};
+use crate::mapper::{GridMapper, Scan, Sparse};
 use crate::points::StridedPoints;
 use crate::polar::{
     add_rays_to, clear_bins, finish_sectors, halves, remap_cells, Parts, PolarConfig, PolarGrid,
@@ -341,17 +341,14 @@ where
             return Err(Error::InvalidConfig);
         }
         let extra = extra.get_mut(..need).ok_or(Error::BufferTooShort)?;
-        // `+ 0.0` turns a -0.0 offset into +0.0 (see the module documentation).
-        let offset = f64::from(self.config().height_offset_m) + 0.0;
-        let touched = self.touched;
-        let Planes {
+        let Scan {
             sparse,
             obs,
             minh,
-            scratch,
-        } = split(&mut self.layers, &mut self.scratch)?;
+            offset,
+        } = self.scan()?;
         Ok(Setup {
-            sparse: Sparse::new(sparse, scratch, touched, offset),
+            sparse,
             obs,
             minh,
             extra,
