@@ -148,6 +148,11 @@ mod tests {
         assert_eq!(n, COLS - 500);
         let (_, n) = cells(0.0, -1.0e6);
         assert_eq!(n, ROWS - 250);
+        // And towards the first column and the first row.
+        let (_, n) = cells(-1.0e6, 0.0);
+        assert_eq!(n, 501);
+        let (_, n) = cells(0.0, 1.0e6);
+        assert_eq!(n, 251);
     }
 
     #[test]
