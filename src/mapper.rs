@@ -84,8 +84,8 @@ impl Mapper {
     }
 
     /// Computes the layers of one scan split into `parts` parts (1 to 16) run on rayon's pool:
-    /// the same bits as [`Mapper::compute`]. Beyond the first part each takes 4 MB (exact) or
-    /// 3.3 MB (polar) of extra storage, made on the first call.
+    /// the same bits as [`Mapper::compute`]. In exact mode each part beyond the first takes 4 MB
+    /// of extra storage, made on the first call; polar mode takes none.
     pub fn compute_parallel(
         &mut self,
         points: &StridedPoints<'_>,

@@ -5,14 +5,16 @@
 //! over the tasks, or scoped threads), and gridcore gives it a slice of [`Task`]s per phase,
 //! each holding disjoint parts of the caller's buffers (no locks, no atomics):
 //!
-//! 1. the sparse layers and statistics of all points (one task), and the rays of `parts`
-//!    interleaved runs of points (run `k` takes points `k`, `k + parts`, ...: a scan stored ring
-//!    by ring has its long rays in some rings, so consecutive runs would be uneven), each into
-//!    dense planes of its own: the mapper's for the first run, `extra` storage for the others
-//!    (exact: observability and min observed height; polar: a bin plane);
-//! 2. the planes of the other runs merged into the first, by bands of cells (or bins);
-//! 3. polar only: the suffix pass by bands of sectors, then the remap by bands of cells. (Each
-//!    bin plane is cleared by the task that adds its rays, at the start of the scan.)
+//! - exact mode: (1) the sparse layers and statistics of all points (one task), and the rays of
+//!   `parts` interleaved runs of points (run `k` takes points `k`, `k + parts`, ...: a scan
+//!   stored ring by ring has its long rays in some rings, so consecutive runs would be uneven),
+//!   each into dense planes of its own: the mapper's for the first run, `extra` storage for the
+//!   others; (2) the other runs' planes merged into the first, by bands of cells.
+//! - polar mode: (1) the sparse layers (one task) beside all rays and the suffix pass (one task,
+//!   into the polar grid's plane, which it clears first); (2) the remap, by `parts` bands of
+//!   cells. The rays and the suffix pass take less time than the sparse layers, so the first
+//!   phase would not end sooner with the rays split too, and a split would add a merge of bin
+//!   planes.
 //!
 //! Why the result equals the single-threaded one bit for bit: a ray's contributions are whole
 //! counts (exact in `f32` far beyond any scan) and minima, and neither depends on the order
@@ -60,7 +62,8 @@ impl Parallel for Sequential {
 }
 
 /// Length in `f32` of the `extra` storage for a scan in `parts` parts in `mode` (`polar`: the
-/// polar configuration): one dense part per part beyond the first. 0 for `parts <= 1`.
+/// polar configuration, checked): in exact mode one pair of dense planes per part beyond the
+/// first; 0 in polar mode (its rays go into the polar grid's one plane) and for `parts <= 1`.
 pub fn parallel_extra_len(mode: Mode, parts: usize, polar: PolarConfig) -> Result<usize, Error> {
     if parts > MAX_PARTS {
         return Err(Error::InvalidConfig);
@@ -69,7 +72,7 @@ pub fn parallel_extra_len(mode: Mode, parts: usize, polar: PolarConfig) -> Resul
         Mode::Exact => 2 * CELLS,
         Mode::Polar => {
             polar.check()?;
-            plane_len(&polar)
+            0
         }
     };
     Ok(parts.saturating_sub(1) * per_part)
@@ -78,12 +81,6 @@ pub fn parallel_extra_len(mode: Mode, parts: usize, polar: PolarConfig) -> Resul
 /// Values of a polar bin plane.
 fn plane_len(cfg: &PolarConfig) -> usize {
     2 * cfg.bins()
-}
-
-/// Splits `v` at `at` (or its end), `core::mem::take`-ing it.
-fn take_front<'a>(v: &mut &'a mut [f32], at: usize) -> (&'a mut [f32], &'a mut [f32]) {
-    let at = at.min(v.len());
-    core::mem::take(v).split_at_mut(at)
 }
 
 /// Splits `v` into `n` consecutive parts of nearly equal length, each a multiple of `align`
@@ -120,11 +117,13 @@ enum ScanTask<'a> {
         /// Whether the planes are extra storage, to be emptied first.
         clear: bool,
     },
-    /// Clears its plane first (the mapper's keeps the last scan's bin values).
+    /// All rays into the polar grid's plane, then its suffix pass. Clears the plane first (it
+    /// keeps the last scan's bin values).
     PolarRays {
         points: StridedPoints<'a>,
         bins: &'a mut [f32],
         tables: Tables<'a>,
+        height_offset: f32,
     },
     Done,
 }
@@ -159,9 +158,13 @@ impl Task for ScanTask<'_> {
                 points,
                 bins,
                 tables,
+                height_offset,
             } => {
                 clear_bins(bins);
                 add_rays_to(bins, tables, points);
+                let (first, second) = halves(bins);
+                let sectors = 0..tables.config.sectors();
+                finish_sectors(first, second, tables, sectors, *height_offset);
             }
             ScanTask::Done => {}
         }
@@ -273,16 +276,8 @@ fn merge_tasks<'a>(
     b
 }
 
-/// Phase 3 (polar): the suffix pass over one band of sectors or the remap of one band of cells.
-enum PolarTask<'a, E> {
-    Finish {
-        /// The band's parts of the plane's two halves (see `polar::halves`).
-        first: &'a mut [f32],
-        second: &'a mut [f32],
-        tables: Tables<'a>,
-        sectors: core::ops::Range<usize>,
-        height_offset: f32,
-    },
+/// Phase 2 (polar): the remap of one band of cells.
+enum RemapTask<'a, E> {
     Remap {
         lut: &'a PolarLut<E>,
         values: &'a [f32],
@@ -294,24 +289,17 @@ enum PolarTask<'a, E> {
     Done,
 }
 
-impl<E: AsRef<[u32]> + Sync> Task for PolarTask<'_, E> {
+impl<E: AsRef<[u32]> + Sync> Task for RemapTask<'_, E> {
     fn run(&mut self) {
         match self {
-            PolarTask::Remap {
+            RemapTask::Remap {
                 lut,
                 values,
                 first_block,
                 obs,
                 minh,
             } => remap_cells(lut, values, *first_block, obs, minh),
-            PolarTask::Finish {
-                first,
-                second,
-                tables,
-                sectors,
-                height_offset,
-            } => finish_sectors(first, second, tables, sectors.clone(), *height_offset),
-            PolarTask::Done => {}
+            RemapTask::Done => {}
         }
     }
 }
@@ -431,9 +419,9 @@ where
 
     /// Computes all five layers of `points`, the dense ones with the polar method, as
     /// [`GridMapper::compute_polar`] does and with the same bits, in `parts` parts (1 to
-    /// [`MAX_PARTS`]) run by `parallel`. `extra` holds at least
-    /// [`parallel_extra_len`]`(Mode::Polar, parts, lut.config())` values (one polar bin plane,
-    /// 3.3 MB by default, per part beyond the first).
+    /// [`MAX_PARTS`]) run by `parallel`: two tasks, then `parts` (see the [module](self)).
+    /// `extra` holds at least [`parallel_extra_len`]`(Mode::Polar, parts, lut.config())`
+    /// values: none, so it may be empty (the parameter keeps the two modes' calls alike).
     pub fn compute_polar_parallel<E, B, P>(
         &mut self,
         points: &StridedPoints<'_>,
@@ -457,11 +445,7 @@ where
         let need = parallel_extra_len(Mode::Polar, parts, config)?;
         let height_offset = self.config().height_offset_m + 0.0;
         let Setup {
-            sparse,
-            obs,
-            minh,
-            extra,
-            ..
+            sparse, obs, minh, ..
         } = self.setup(extra, parts, need)?;
         let len = plane_len(&config);
         let Parts {
@@ -469,100 +453,26 @@ where
             tables,
         } = grid.parts();
         let plane = plane.get_mut(..len).ok_or(Error::BufferTooShort)?;
-        let stats;
-        let sparse = {
-            let main = &mut *plane;
-            let mut extras = extra.chunks_exact_mut(len);
-            let mut tasks: [ScanTask<'_>; MAX_PARTS + 1] = core::array::from_fn(|_| ScanTask::Done);
-            tasks[0] = ScanTask::Sparse {
+        // Phase 1: the sparse layers beside the rays and the suffix pass.
+        let mut tasks = [
+            ScanTask::Sparse {
                 sparse,
                 points: *points,
                 stats: ScanStats::default(),
-            };
-            let mut first = Some(main);
-            for (k, task) in tasks.iter_mut().enumerate().skip(1).take(parts) {
-                let run = points.every(k - 1, parts);
-                let bins = match first.take() {
-                    Some(b) => b,
-                    None => match extras.next() {
-                        Some(e) => e,
-                        None => break,
-                    },
-                };
-                *task = ScanTask::PolarRays {
-                    points: run,
-                    bins,
-                    tables,
-                };
-            }
-            parallel.run_tasks(&mut tasks[..parts + 1]);
-            let mut it = tasks.into_iter();
-            let sparse = match it.next() {
-                Some(ScanTask::Sparse {
-                    sparse, stats: s, ..
-                }) => {
-                    stats = s;
-                    sparse
-                }
-                _ => return Err(Error::InvalidConfig),
-            };
-            let Some(ScanTask::PolarRays { bins: main, .. }) = it.next() else {
-                return Err(Error::InvalidConfig);
-            };
-            let mut srcs: [&[f32]; MAX_PARTS] = [&[]; MAX_PARTS];
-            let mut m = 0;
-            for task in it.take(parts - 1) {
-                if let ScanTask::PolarRays { bins, .. } = task {
-                    srcs[m] = bins;
-                    m += 1;
-                }
-            }
-            if m > 0 {
-                // Half by half: the counts summed, the slopes the minimum.
-                let (counts, slopes) = halves(main);
-                let mut count_srcs: [&[f32]; MAX_PARTS] = [&[]; MAX_PARTS];
-                let mut slope_srcs: [&[f32]; MAX_PARTS] = [&[]; MAX_PARTS];
-                for ((c, sl), src) in count_srcs.iter_mut().zip(slope_srcs.iter_mut()).zip(srcs) {
-                    (*c, *sl) = src.split_at(src.len() / 2);
-                }
-                merge_runs(
-                    counts,
-                    &count_srcs[..m],
-                    slopes,
-                    &slope_srcs[..m],
-                    parts,
-                    parallel,
-                );
-            }
-            sparse
+            },
+            ScanTask::PolarRays {
+                points: *points,
+                bins: &mut *plane,
+                tables,
+                height_offset,
+            },
+        ];
+        parallel.run_tasks(&mut tasks);
+        let [ScanTask::Sparse { sparse, stats, .. }, _] = tasks else {
+            return Err(Error::InvalidConfig);
         };
         let touched = sparse.touched();
-        // Phase 3: the suffix pass by bands of sectors, then the remap by bands of cells.
-        {
-            let sectors = config.sectors();
-            let mut finishes: [PolarTask<'_, E>; MAX_PARTS] =
-                core::array::from_fn(|_| PolarTask::Done);
-            let (mut rest_first, mut rest_second) = halves(plane);
-            let mut done = tables.sector_start(0);
-            for (k, task) in finishes.iter_mut().enumerate().take(parts) {
-                let band = sectors * k / parts..sectors * (k + 1) / parts;
-                let end = tables.sector_start(band.end);
-                let at = end.saturating_sub(done);
-                let (first, tail) = take_front(&mut rest_first, at);
-                rest_first = tail;
-                let (second, tail) = take_front(&mut rest_second, at);
-                rest_second = tail;
-                done = end;
-                *task = PolarTask::Finish {
-                    first,
-                    second,
-                    tables,
-                    sectors: band,
-                    height_offset,
-                };
-            }
-            parallel.run_tasks(&mut finishes[..parts]);
-        }
+        // Phase 2: the remap by bands of cells.
         let values = &*plane;
         {
             let mut obs_bands: [&mut [f32]; MAX_PARTS] = Default::default();
@@ -570,8 +480,8 @@ where
             // Bands of whole table blocks.
             let b = bands(obs, parts, BLOCK_CELLS, &mut obs_bands);
             bands(minh, parts, BLOCK_CELLS, &mut min_bands);
-            let mut remaps: [PolarTask<'_, E>; MAX_PARTS] =
-                core::array::from_fn(|_| PolarTask::Done);
+            let mut remaps: [RemapTask<'_, E>; MAX_PARTS] =
+                core::array::from_fn(|_| RemapTask::Done);
             let mut first_block = 0;
             for ((task, o), m) in remaps
                 .iter_mut()
@@ -580,7 +490,7 @@ where
                 .take(b)
             {
                 let l = o.len();
-                *task = PolarTask::Remap {
+                *task = RemapTask::Remap {
                     lut,
                     values,
                     first_block,

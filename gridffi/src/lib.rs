@@ -587,8 +587,8 @@ unsafe fn record(
 
 /// As `gridcore_mapper_compute`, with the scan split into `threads` parts (1 to 16) computed
 /// on as many threads (the calling one and `threads - 1` started for the call): the same
-/// layers, bit for bit. The first call with a thread count allocates the parts' planes (4 MB
-/// per part beyond the first in exact mode, 3.3 MB in polar mode), kept for later calls.
+/// layers, bit for bit. In exact mode the first call with a thread count allocates the parts'
+/// planes (4 MB per part beyond the first), kept for later calls; polar mode needs none.
 /// `threads = 1` is `gridcore_mapper_compute`.
 ///
 /// # Safety
