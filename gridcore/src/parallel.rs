@@ -14,7 +14,8 @@
 //!   into the polar grid's plane, which it clears first); (2) the remap, by `parts` bands of
 //!   cells. The rays and the suffix pass take less time than the sparse layers, so the first
 //!   phase would not end sooner with the rays split too, and a split would add a merge of bin
-//!   planes.
+//!   planes. Instead, when `parts > 1`, the ray task goes on to remap the first quarter of the
+//!   cells in phase 1, and phase 2 remaps the rest.
 //!
 //! Why the result equals the single-threaded one bit for bit: a ray's contributions are whole
 //! counts (exact in `f32` far beyond any scan) and minima, and neither depends on the order
@@ -32,6 +33,12 @@ use crate::polar::{
     PolarLut, Tables, BLOCK_CELLS,
 };
 use crate::{Error, Mode};
+
+/// The share of the remap's table blocks that the polar ray task does in phase 1 when a scan
+/// is split (numerator, denominator). On the development VM, in the native build, the sparse
+/// layers took about 1.2 ms and the rays and the suffix pass about 0.7 ms of a 3.9 ms scan, the
+/// remap 1.8 ms: a quarter of the remap fills most of the difference.
+const EARLY_REMAP: (usize, usize) = (1, 4);
 
 /// Most parts one scan may be split into.
 pub const MAX_PARTS: usize = 16;
@@ -103,7 +110,7 @@ fn bands<'a, T>(mut v: &'a mut [T], n: usize, align: usize, out: &mut [&'a mut [
 }
 
 /// Phase 1: the sparse layers, or the rays of one run of points.
-enum ScanTask<'a> {
+enum ScanTask<'a, E = [u32; 0]> {
     Sparse {
         sparse: Sparse<'a>,
         points: StridedPoints<'a>,
@@ -117,18 +124,22 @@ enum ScanTask<'a> {
         /// Whether the planes are extra storage, to be emptied first.
         clear: bool,
     },
-    /// All rays into the polar grid's plane, then its suffix pass. Clears the plane first (it
-    /// keeps the last scan's bin values).
+    /// All rays into the polar grid's plane, then its suffix pass, then the remap of the first
+    /// band of cells (`obs`, `minh`: whole table blocks; empty on one thread). Clears the plane
+    /// first (it keeps the last scan's bin values).
     PolarRays {
         points: StridedPoints<'a>,
         bins: &'a mut [f32],
         tables: Tables<'a>,
         height_offset: f32,
+        lut: &'a PolarLut<E>,
+        obs: &'a mut [f32],
+        minh: &'a mut [f32],
     },
     Done,
 }
 
-impl Task for ScanTask<'_> {
+impl<E: AsRef<[u32]> + Sync> Task for ScanTask<'_, E> {
     fn run(&mut self) {
         match self {
             ScanTask::Sparse {
@@ -159,12 +170,18 @@ impl Task for ScanTask<'_> {
                 bins,
                 tables,
                 height_offset,
+                lut,
+                obs,
+                minh,
             } => {
                 clear_bins(bins);
                 add_rays_to(bins, tables, points);
                 let (first, second) = halves(bins);
                 let sectors = 0..tables.config.sectors();
                 finish_sectors(first, second, tables, sectors, *height_offset);
+                if !obs.is_empty() {
+                    remap_cells(lut, bins, 0, obs, minh);
+                }
             }
             ScanTask::Done => {}
         }
@@ -453,7 +470,17 @@ where
             tables,
         } = grid.parts();
         let plane = plane.get_mut(..len).ok_or(Error::BufferTooShort)?;
-        // Phase 1: the sparse layers beside the rays and the suffix pass.
+        // Phase 1: the sparse layers beside the rays, the suffix pass and, on more than one
+        // thread, the remap of the first cells, which fill the time the sparse layers take
+        // longer.
+        let blocks = obs.len() / BLOCK_CELLS;
+        let early = if parts > 1 {
+            blocks * EARLY_REMAP.0 / EARLY_REMAP.1
+        } else {
+            0
+        };
+        let (early_obs, obs) = obs.split_at_mut((early * BLOCK_CELLS).min(obs.len()));
+        let (early_minh, minh) = minh.split_at_mut(early_obs.len().min(minh.len()));
         let mut tasks = [
             ScanTask::Sparse {
                 sparse,
@@ -465,6 +492,9 @@ where
                 bins: &mut *plane,
                 tables,
                 height_offset,
+                lut,
+                obs: early_obs,
+                minh: early_minh,
             },
         ];
         parallel.run_tasks(&mut tasks);
@@ -482,7 +512,7 @@ where
             bands(minh, parts, BLOCK_CELLS, &mut min_bands);
             let mut remaps: [RemapTask<'_, E>; MAX_PARTS] =
                 core::array::from_fn(|_| RemapTask::Done);
-            let mut first_block = 0;
+            let mut first_block = early;
             for ((task, o), m) in remaps
                 .iter_mut()
                 .zip(obs_bands.iter_mut())
