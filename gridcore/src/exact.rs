@@ -20,6 +20,9 @@ fn origin() -> (f64, f64) {
 /// sensor origin to `(px, py)` transmits through, in order from the sensor outwards. `t` is the
 /// ray parameter in `[0, 1]` (0 at the sensor, 1 at the point). The cell holding the point is
 /// not visited; a ray whose point is outside the grid is followed to the grid border.
+///
+/// The border parameters are never NaN (positive, or infinite along an axis the ray does not
+/// move on), so plain comparisons give their minimum and maximum.
 #[inline(always)]
 pub(crate) fn trace(px: f32, py: f32, mut visit: impl FnMut(usize, f64, f64)) {
     let (u0, v0) = origin();
@@ -66,14 +69,53 @@ pub(crate) fn trace(px: f32, py: f32, mut visit: impl FnMut(usize, f64, f64)) {
         };
         ((border - v0) / dv, 1.0 / dv.abs())
     };
+    let min = |a: f64, b: f64| if a < b { a } else { b };
+    let max = |a: f64, b: f64| if a > b { a } else { b };
 
     let mut index = SENSOR_CELL.linear();
     let mut t_entry = 0.0f64;
+
+    // The fast loop, for the steps before the ray reaches the point's column or row (or the
+    // grid border, which the clamped ends stand for): there the general loop's step choice is
+    // the border parameters' order alone, no step leaves the grid and no cell is the point's.
+    // (Where the end lies outside the grid, the loop stops when the ray leaves it: the general
+    // loop would return at that step, and so does the check after this loop.)
+    let stop_col = end_col.clamp(-1, COLS as i64);
+    let stop_row = end_row.clamp(-1, ROWS as i64);
+    while (col != stop_col) & (row != stop_row) {
+        visit(index, t_entry, min(min(t_max_col, t_max_row), 1.0));
+        if t_max_col < t_max_row {
+            col += step_col;
+            index = index.wrapping_add_signed(step_col_index);
+            t_entry = t_max_col;
+            t_max_col += t_delta_col;
+        } else if t_max_row < t_max_col {
+            row += step_row;
+            index = index.wrapping_add_signed(step_row_index);
+            t_entry = max(t_entry, t_max_row);
+            t_max_row += t_delta_row;
+        } else {
+            // A corner: diagonally, the column step first as in the general loop.
+            col += step_col;
+            row += step_row;
+            index = index
+                .wrapping_add_signed(step_col_index)
+                .wrapping_add_signed(step_row_index);
+            t_entry = max(t_max_col, t_max_row);
+            t_max_col += t_delta_col;
+            t_max_row += t_delta_row;
+        }
+    }
+    if !(0..COLS as i64).contains(&col) || !(0..ROWS as i64).contains(&row) {
+        return;
+    }
+
+    // The general loop, to the end.
     loop {
         if index == end_index {
             return;
         }
-        let t_exit = t_max_col.min(t_max_row).min(1.0);
+        let t_exit = min(min(t_max_col, t_max_row), 1.0);
         visit(index, t_entry, t_exit);
 
         // Never step past the point's column or row: keeps rounding from overshooting the
@@ -102,7 +144,7 @@ pub(crate) fn trace(px: f32, py: f32, mut visit: impl FnMut(usize, f64, f64)) {
                 return;
             }
             index = index.wrapping_add_signed(step_row_index);
-            t_entry = t_entry.max(t_max_row);
+            t_entry = max(t_entry, t_max_row);
             t_max_row += t_delta_row;
         }
     }

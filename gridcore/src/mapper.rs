@@ -3,7 +3,7 @@
 
 use crate::geometry::{floor_f64, grid_coords, CELLS, COLS, ROWS};
 use crate::layers::{GridLayers, Layer, ScanStats, LAYERS_LEN};
-use crate::parallel::exact_ray;
+use crate::parallel::exact_rays;
 use crate::points::{PointChunk, StridedPoints, CHUNK};
 use crate::polar::{PolarGrid, PolarLut};
 use crate::Error;
@@ -151,11 +151,9 @@ where
             minh,
             offset,
         } = self.scan()?;
-        obs.fill(0.0);
-        minh.fill(f32::NAN);
         sp.reset();
         let stats = sp.bin(points);
-        Sparse::rays(points, |x, y, z| exact_ray(obs, minh, offset, x, y, z));
+        exact_rays(points, obs, minh, offset);
         sp.divide();
         self.touched = sp.touched();
         Ok(stats)

@@ -116,13 +116,12 @@ enum ScanTask<'a, E = [u32; 0]> {
         points: StridedPoints<'a>,
         stats: ScanStats,
     },
+    /// Fills its planes whole.
     ExactRays {
         points: StridedPoints<'a>,
         obs: &'a mut [f32],
         minh: &'a mut [f32],
         offset: f64,
-        /// Whether the planes are extra storage, to be emptied first.
-        clear: bool,
     },
     /// All rays into the polar grid's plane, then its suffix pass, then the remap of the first
     /// band of cells (`obs`, `minh`: whole table blocks; empty on one thread). Clears the plane
@@ -156,15 +155,7 @@ impl<E: AsRef<[u32]> + Sync> Task for ScanTask<'_, E> {
                 obs,
                 minh,
                 offset,
-                clear,
-            } => {
-                if *clear {
-                    obs.fill(0.0);
-                    minh.fill(f32::NAN);
-                }
-                let offset = *offset;
-                Sparse::rays(points, |x, y, z| exact_ray(obs, minh, offset, x, y, z));
-            }
+            } => exact_rays(points, obs, minh, *offset),
             ScanTask::PolarRays {
                 points,
                 bins,
@@ -188,18 +179,48 @@ impl<E: AsRef<[u32]> + Sync> Task for ScanTask<'_, E> {
     }
 }
 
-/// The ray to `(x, y, z)` into the exact dense planes, as [`GridMapper::compute_exact`] adds it.
-#[inline(always)]
-pub(crate) fn exact_ray(obs: &mut [f32], minh: &mut [f32], offset: f64, x: f32, y: f32, z: f32) {
-    let zf = f64::from(z);
-    trace(x, y, |i, t_entry, t_exit| {
-        let t = if zf < 0.0 { t_exit } else { t_entry };
-        let h = (offset + zf * t) as f32;
-        if let (Some(o), Some(m)) = (obs.get_mut(i), minh.get_mut(i)) {
-            *o += 1.0;
-            *m = m.min(h);
+/// The rays of the finite points of `points` into the exact dense planes `obs` and `minh`,
+/// whatever they held: as [`GridMapper::compute_exact`] computes them.
+pub(crate) fn exact_rays(
+    points: &StridedPoints<'_>,
+    obs: &mut [f32],
+    minh: &mut [f32],
+    offset: f64,
+) {
+    // One length for both, so that one bounds check per cell covers both.
+    let n = obs.len().min(minh.len());
+    let (Some(obs), Some(minh)) = (obs.get_mut(..n), minh.get_mut(..n)) else {
+        return;
+    };
+    // The minimum starts at +inf rather than NaN, so that it takes a plain comparison (no
+    // height is NaN: finite points and offset); a cell that no ray passed gets its NaN at the
+    // end, from its count.
+    obs.fill(0.0);
+    minh.fill(f32::INFINITY);
+    Sparse::rays(points, |x, y, z| {
+        let zf = f64::from(z);
+        let mut add = |i: usize, t: f64| {
+            let h = (offset + zf * t) as f32;
+            if let (Some(o), Some(m)) = (obs.get_mut(i), minh.get_mut(i)) {
+                *o += 1.0;
+                // A select, not a conditional store (which cells a ray lowers is data).
+                let kept = *m;
+                *m = if h < kept { h } else { kept };
+            }
+        };
+        // The lowest height in a cell: at its exit going down, at its entry otherwise (one
+        // traversal per case, so that neither tests the sign per cell).
+        if zf < 0.0 {
+            trace(x, y, |i, _, t_exit| add(i, t_exit));
+        } else {
+            trace(x, y, |i, t_entry, _| add(i, t_entry));
         }
     });
+    for (m, &o) in minh.iter_mut().zip(obs.iter()) {
+        if o == 0.0 {
+            *m = f32::NAN;
+        }
+    }
 }
 
 /// How a merge combines values.
@@ -380,8 +401,6 @@ where
             extra,
             offset,
         } = self.setup(extra, parts, need)?;
-        obs.fill(0.0);
-        minh.fill(f32::NAN);
         let mut extras = extra.chunks_exact_mut(2 * CELLS);
         let mut tasks: [ScanTask<'_>; MAX_PARTS + 1] = core::array::from_fn(|_| ScanTask::Done);
         tasks[0] = ScanTask::Sparse {
@@ -392,12 +411,11 @@ where
         let mut first = Some((obs, minh));
         for (k, task) in tasks.iter_mut().enumerate().skip(1).take(parts) {
             let run = points.every(k - 1, parts);
-            let (o, m, clear) = match first.take() {
-                Some((o, m)) => (o, m, false),
+            let (o, m) = match first.take() {
+                Some(planes) => planes,
                 None => {
                     let Some(e) = extras.next() else { break };
-                    let (o, m) = e.split_at_mut(CELLS);
-                    (o, m, true)
+                    e.split_at_mut(CELLS)
                 }
             };
             *task = ScanTask::ExactRays {
@@ -405,7 +423,6 @@ where
                 obs: o,
                 minh: m,
                 offset,
-                clear,
             };
         }
         parallel.run_tasks(&mut tasks[..parts + 1]);
