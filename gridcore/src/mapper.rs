@@ -366,13 +366,20 @@ impl<'a> Sparse<'a> {
             min_plane.get_mut(i),
             max_plane.get_mut(i),
         ) {
-            // Without a branch on `first` (which cells repeat is data, not predictable): an
-            // untouched cell holds NaN, which min and max pass over; the sum takes the first
-            // intensity as it is (adding it to 0 would turn a -0.0 into +0.0).
-            let sum = *s + intensity;
-            *s = if first { intensity } else { sum };
-            *lo = lo.min(h);
-            *hi = hi.max(h);
+            // Without a branch on `first` (which cells repeat is data, not predictable): a
+            // first point replaces the cell's NaN, chosen by bits (the compiler turns a select
+            // of floats here into a branch). The sum starts from -0.0, which adds to any
+            // intensity without changing it (+0.0 would turn a -0.0 into +0.0). `h` is never
+            // NaN (finite point, finite offset), and then neither is a kept minimum or
+            // maximum, so plain comparisons take them.
+            let mask = u32::from(first).wrapping_neg();
+            let pick = |kept: f32, fresh: f32| {
+                f32::from_bits((kept.to_bits() & !mask) | (fresh.to_bits() & mask))
+            };
+            *s = pick(*s, -0.0) + intensity;
+            let (l, u) = (pick(*lo, h), pick(*hi, h));
+            *lo = if h < l { h } else { l };
+            *hi = if h > u { h } else { u };
             // The cell's index is always written, and kept by advancing only on a first point.
             if let Some(t) = self.touched.get_mut(self.n_touched) {
                 *t = i as u32;
@@ -396,5 +403,49 @@ impl<'a> Sparse<'a> {
     /// Number of cells the scan touched.
     pub(crate) fn touched(&self) -> usize {
         self.n_touched
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::cell_of;
+    use std::{vec, vec::Vec};
+
+    #[test]
+    fn a_cell_keeps_the_sign_of_a_negative_zero_intensity() {
+        // Two points in one cell and one in another, all with intensity -0.0: the sums must
+        // stay -0.0 (a sum started from +0.0 would give +0.0), then the same after a second
+        // scan over the same storage.
+        let mut bytes = Vec::new();
+        for p in [
+            [3.0f32, 0.0, -1.0, -0.0],
+            [3.01, 0.01, -1.2, -0.0],
+            [5.0, 2.0, 0.5, -0.0],
+        ] {
+            for v in p {
+                bytes.extend_from_slice(&v.to_ne_bytes());
+            }
+        }
+        let points = StridedPoints::from_kitti_bytes(&bytes).unwrap();
+        let mut mapper = GridMapper::new(
+            vec![0.0f32; LAYERS_LEN],
+            vec![0u32; SCRATCH_LEN],
+            MapperConfig::default(),
+        )
+        .unwrap();
+        for _ in 0..2 {
+            mapper.compute_exact(&points).unwrap();
+            for (x, y) in [(3.0, 0.0), (5.0, 2.0)] {
+                let v = mapper
+                    .layers()
+                    .get(Layer::Intensity, cell_of(x, y).unwrap());
+                assert_eq!(
+                    v.to_bits(),
+                    (-0.0f32).to_bits(),
+                    "intensity {v} at ({x}, {y})"
+                );
+            }
+        }
     }
 }
