@@ -81,8 +81,13 @@ pub(crate) fn trace(px: f32, py: f32, mut visit: impl FnMut(usize, f64, f64)) {
     // (Where the end lies outside the grid, the loop stops when the ray leaves it: the general
     // loop would return at that step, and so does the check after this loop.)
     let stop_col = end_col.clamp(-1, COLS as i64);
-    let stop_row = end_row.clamp(-1, ROWS as i64);
-    while (col != stop_col) & (row != stop_row) {
+    // The row in i32 here (the clamped values fit): a column and a row of one type, stepped
+    // side by side, get packed into one vector register by the compiler, which costs more
+    // than it saves.
+    let stop_row = end_row.clamp(-1, ROWS as i64) as i32;
+    let step_row32 = step_row as i32;
+    let mut row32 = row as i32;
+    while (col != stop_col) & (row32 != stop_row) {
         visit(index, t_entry, min(min(t_max_col, t_max_row), 1.0));
         if t_max_col < t_max_row {
             col += step_col;
@@ -90,14 +95,14 @@ pub(crate) fn trace(px: f32, py: f32, mut visit: impl FnMut(usize, f64, f64)) {
             t_entry = t_max_col;
             t_max_col += t_delta_col;
         } else if t_max_row < t_max_col {
-            row += step_row;
+            row32 += step_row32;
             index = index.wrapping_add_signed(step_row_index);
             t_entry = max(t_entry, t_max_row);
             t_max_row += t_delta_row;
         } else {
             // A corner: diagonally, the column step first as in the general loop.
             col += step_col;
-            row += step_row;
+            row32 += step_row32;
             index = index
                 .wrapping_add_signed(step_col_index)
                 .wrapping_add_signed(step_row_index);
@@ -106,6 +111,7 @@ pub(crate) fn trace(px: f32, py: f32, mut visit: impl FnMut(usize, f64, f64)) {
             t_max_row += t_delta_row;
         }
     }
+    row = i64::from(row32);
     if !(0..COLS as i64).contains(&col) || !(0..ROWS as i64).contains(&row) {
         return;
     }
