@@ -72,6 +72,12 @@ def parser() -> argparse.ArgumentParser:
     t.add_argument("--threads", type=int, default=0,
                    help="CPU threads per process (0: torch's default). Training is reproducible for a "
                         "seed only with the same thread count")
+    t.add_argument("--portable-numerics", action="store_true",
+                   help="CPU: the same arithmetic on any x86-64 CPU with AVX2, so that a run is remade "
+                        "within rounding on another machine (PyTorch picks kernels by instruction set, "
+                        "and an AVX-512 machine sums in another order): no oneDNN kernels, and MKL and "
+                        "ATen held at AVX2 through MKL_CBWR=AVX2,STRICT and ATEN_CPU_CAPABILITY=avx2, which "
+                        "must be in the environment before Python starts (refused otherwise). Slower")
     t.add_argument("--amp", action=argparse.BooleanOptionalAction, default=True,
                    help="mixed precision on CUDA (default on; ignored on CPU)")
     t.add_argument("--val-every", type=int, default=500, help="validate (and log) every K iterations")

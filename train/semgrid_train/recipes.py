@@ -12,6 +12,7 @@ majority-class baseline. Every command is printed before it runs.
 from __future__ import annotations
 
 import argparse
+import os
 import shlex
 import subprocess
 import sys
@@ -19,6 +20,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from .train import PORTABLE_ENV
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -39,7 +42,8 @@ RECIPES = {
                   "--checkpoint-every", "250", "--class-weights", "inv-sqrt", "--workers", "1", "--seed", "1"],
     },
     # The test fixture: the smallest m3l (width 0.1, 8 ASPP channels), 30 iterations on 3 scans,
-    # one thread (so that it is remade bit for bit on any core count).
+    # one thread (so that it is remade bit for bit on any core count) and portable numerics (so
+    # that it is remade on a CPU with another instruction set than the one that made it).
     "fixture": {
         "file": "fixture-m3l-ido.onnx",
         "scans": 3,
@@ -50,15 +54,17 @@ RECIPES = {
                   "--crop", "128x256", "--batch-size", "2", "--iterations", "30", "--optimizer", "adamw",
                   "--lr", "3e-3", "--warmup", "1", "--schedule", "constant", "--val-every", "30",
                   "--checkpoint-every", "30", "--class-weights", "inv-sqrt", "--workers", "0", "--seed", "0",
-                  "--device", "cpu", "--threads", "1", "--train-sequences", "00"],
+                  "--device", "cpu", "--threads", "1", "--train-sequences", "00", "--portable-numerics"],
     },
 }
 
 
-def run(cmd, log=None) -> str:
+def run(cmd, log=None, env=None) -> str:
+    """Runs `cmd` (with `env` added to the environment), printing it first."""
     cmd = [str(c) for c in cmd]
-    print("$ " + shlex.join(cmd), file=sys.stderr, flush=True)
-    r = subprocess.run(cmd, stdout=subprocess.PIPE, text=True)
+    shown = " ".join(f"{k}={v}" for k, v in (env or {}).items())
+    print("$ " + (shown + " " if shown else "") + shlex.join(cmd), file=sys.stderr, flush=True)
+    r = subprocess.run(cmd, stdout=subprocess.PIPE, text=True, env={**os.environ, **(env or {})})
     if log is not None:
         log.write("$ " + shlex.join(cmd) + "\n" + r.stdout)
     if r.returncode != 0:
@@ -77,7 +83,8 @@ def make(name: str, work: Path, models: Path, semgrid: str) -> Path:
     run([semgrid, "dataset", sim, "-o", ds, "--dense"])
     py = [sys.executable, "-m", "semgrid_train"]
     t = time.time()
-    run(py + ["train", "--data", ds, "--out", work / "run"] + r["train"])
+    portable = PORTABLE_ENV if "--portable-numerics" in r["train"] else None
+    run(py + ["train", "--data", ds, "--out", work / "run"] + r["train"], env=portable)
     wall = time.time() - t
     models.mkdir(parents=True, exist_ok=True)
     model = models / r["file"]

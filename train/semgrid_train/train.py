@@ -169,10 +169,29 @@ def validate(model, loader_ds, device, amp: bool) -> IoU:
     return iou
 
 
+# What `--portable-numerics` needs in the environment (read by MKL and PyTorch at start-up).
+PORTABLE_ENV = {"MKL_CBWR": "AVX2,STRICT", "ATEN_CPU_CAPABILITY": "avx2"}
+
+
+def portable_numerics() -> None:
+    """The same CPU arithmetic on any x86-64 machine with AVX2 (see `--portable-numerics`)."""
+    wrong = {k: os.environ.get(k) for k, v in PORTABLE_ENV.items() if os.environ.get(k) != v}
+    if wrong:
+        want = " ".join(f"{k}={v}" for k, v in PORTABLE_ENV.items())
+        raise SystemExit(f"--portable-numerics needs {want} in the environment before Python starts "
+                         f"(found {wrong})")
+    if torch.backends.cpu.get_cpu_capability() not in ("DEFAULT", "AVX2"):
+        raise SystemExit("--portable-numerics: PyTorch did not take ATEN_CPU_CAPABILITY=avx2 "
+                         f"(it runs {torch.backends.cpu.get_cpu_capability()} kernels)")
+    torch.backends.mkldnn.enabled = False
+
+
 def run(args) -> Path:
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     if args.threads:
         torch.set_num_threads(args.threads)
+    if getattr(args, "portable_numerics", False):
+        portable_numerics()
     dist = Distributed(args.device)
     out = Path(args.out)
     ckpt_path = out / "checkpoint.pt"
@@ -390,6 +409,7 @@ def config_from_args(args) -> dict:
         "pretrained": args.pretrained,
         "workers": args.workers if args.workers is not None else default_workers(),
         "threads": args.threads,
+        "portable_numerics": bool(getattr(args, "portable_numerics", False)),
         "amp": args.amp,
         "val_every": args.val_every,
         "checkpoint_every": args.checkpoint_every,

@@ -117,3 +117,27 @@ def test_two_processes_through_torchrun(tiny_dataset, tmp_path):
     assert state["iteration"] == 3
     rows = list(csv.DictReader(open(tmp_path / "ddp" / "metrics.csv")))
     assert [int(r["iteration"]) for r in rows] == [3]
+
+
+def test_portable_numerics_refuses_an_environment_without_its_settings(monkeypatch):
+    from semgrid_train.train import PORTABLE_ENV, portable_numerics
+
+    monkeypatch.delenv("MKL_CBWR", raising=False)
+    monkeypatch.setenv("ATEN_CPU_CAPABILITY", "avx2")
+    with pytest.raises(SystemExit, match="MKL_CBWR"):
+        portable_numerics()
+    # Set after start-up, the variables pass the check but PyTorch already chose its kernels:
+    # on a CPU with more than AVX2 the capability check refuses; on this one it switches oneDNN
+    # off.
+    for k, v in PORTABLE_ENV.items():
+        monkeypatch.setenv(k, v)
+    before = torch.backends.mkldnn.enabled
+    try:
+        if torch.backends.cpu.get_cpu_capability() in ("DEFAULT", "AVX2"):
+            portable_numerics()
+            assert not torch.backends.mkldnn.enabled
+        else:
+            with pytest.raises(SystemExit, match="ATEN_CPU_CAPABILITY"):
+                portable_numerics()
+    finally:
+        torch.backends.mkldnn.enabled = before
