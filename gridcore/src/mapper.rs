@@ -188,9 +188,7 @@ where
         let stats = sp.bin(points);
         sp.divide();
         let touched = sp.touched();
-        grid.clear();
-        grid.add_rays(points);
-        grid.finish(height_offset);
+        grid.add_scan(points, height_offset);
         grid.remap(lut, obs, minh);
         self.touched = touched;
         Ok(stats)

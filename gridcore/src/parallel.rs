@@ -29,15 +29,15 @@ use crate::layers::ScanStats;
 use crate::mapper::{GridMapper, Scan, Sparse};
 use crate::points::StridedPoints;
 use crate::polar::{
-    add_rays_to, clear_bins, finish_sectors, halves, remap_cells, Parts, PolarConfig, PolarGrid,
-    PolarLut, Tables, BLOCK_CELLS,
+    add_scan, remap_cells, Parts, PolarConfig, PolarGrid, PolarLut, Tables, BLOCK_CELLS,
 };
 use crate::{Error, Mode};
 
 /// The share of the remap's table blocks that the polar ray task does in phase 1 when a scan
-/// is split (numerator, denominator). On the development VM, in the native build, the sparse
-/// layers took about 1.2 ms and the rays and the suffix pass about 0.7 ms of a 3.9 ms scan, the
-/// remap 1.8 ms: a quarter of the remap fills most of the difference.
+/// is split (numerator, denominator). On the development VM with AVX-512, in the native build,
+/// the sparse layers took about 1.2 ms and the rays and the suffix pass about 0.7 ms of a 3.9 ms
+/// scan, the remap 1.8 ms: a quarter of the remap fills most of the difference. (On an AVX2 VM
+/// a third did better in the native build and worse in the default one.)
 const EARLY_REMAP: (usize, usize) = (1, 4);
 
 /// Most parts one scan may be split into.
@@ -165,11 +165,7 @@ impl<E: AsRef<[u32]> + Sync> Task for ScanTask<'_, E> {
                 obs,
                 minh,
             } => {
-                clear_bins(bins);
-                add_rays_to(bins, tables, points);
-                let (first, second) = halves(bins);
-                let sectors = 0..tables.config.sectors();
-                finish_sectors(first, second, tables, sectors, *height_offset);
+                add_scan(bins, tables, points, *height_offset);
                 if !obs.is_empty() {
                     remap_cells(lut, bins, 0, obs, minh);
                 }

@@ -85,8 +85,7 @@ impl PolarConfig {
     /// which pass every kept bin (a sector along the grid's long axis keeps more than one
     /// across it; about 30 % of `azimuth_bins * (range_bins + 1)` fall away). Within a sector
     /// the bins are range-major, so that the per-scan suffix pass runs across the sector's
-    /// azimuths at once, and sectors are independent, so that it splits between threads. On a
-    /// configuration that fails [`PolarConfig::check`] the value is meaningless but never a
+    /// azimuths at once. On a configuration that fails [`PolarConfig::check`] the value is meaningless but never a
     /// panic (`16 * sectors * (range_bins + 1)`, saturating).
     pub fn bins(&self) -> usize {
         if self.check().is_err() {
@@ -507,11 +506,11 @@ pub struct PolarGrid<B> {
 /// Views of a polar grid's storage.
 ///
 /// The bin plane holds one of two things, by phase of the scan. While rays are added
-/// ([`PolarGrid::add_rays`]) each bin holds its *ray ends*: rays ending here (first half),
-/// steepest slope z / r among them (second half). [`PolarGrid::finish`] turns them, in place,
+/// ([`add_scan`]) each bin holds its *ray ends*: rays ending here (first half), steepest
+/// slope z / r among them (second half). The suffix pass that ends it turns them, in place,
 /// into *bin values*: the weight factor (passing rays x azimuth factor x range factor) and the
 /// lowest passing height [m], which [`PolarGrid::remap`] reads (two gathers with one index
-/// where the target has them); [`PolarGrid::clear`] resets them to empty ray ends before the
+/// where the target has them); the next scan's [`add_scan`] resets them to empty ray ends before the
 /// next scan.
 pub(crate) struct Parts<'a> {
     /// The two halves: ray ends before `finish`, bin values after (see above).
@@ -619,29 +618,19 @@ impl<B: AsRef<[f32]> + AsMut<[f32]>> PolarGrid<B> {
         }
     }
 
-    /// Empties the plane: every scan starts with it (in parts, each part clears its own).
-    pub(crate) fn clear(&mut self) {
+    /// Empties the plane.
+    fn clear(&mut self) {
         clear_bins(self.parts().bins);
     }
 
-    /// Adds the rays of the finite points of `points`.
-    pub(crate) fn add_rays(&mut self, points: &StridedPoints<'_>) {
+    /// One scan's bin values from the finite points of `points` (see [`add_scan`]).
+    pub(crate) fn add_scan(&mut self, points: &StridedPoints<'_>, height_offset: f32) {
         let Parts { bins, tables } = self.parts();
-        add_rays_to(bins, &tables, points);
-    }
-
-    /// Turns "rays ending in bin" into the bin's weight factor (passing rays times the bin's
-    /// factors) and "steepest ray ending in bin" into the bin's lowest passing height [m]:
-    /// one suffix pass from the far range inwards per sector, across its azimuths at once.
-    pub(crate) fn finish(&mut self, height_offset: f32) {
-        let Parts { bins, tables } = self.parts();
-        let sectors = tables.config.sectors();
-        let (first, second) = halves(bins);
-        finish_sectors(first, second, &tables, 0..sectors, height_offset);
+        add_scan(bins, &tables, points, height_offset);
     }
 
     /// Writes the remapped observability and min observed height planes. The plane keeps its
-    /// bin values: the next scan starts with [`PolarGrid::clear`].
+    /// bin values until the next scan's [`PolarGrid::add_scan`].
     pub(crate) fn remap<E: AsRef<[u32]>>(
         &mut self,
         lut: &PolarLut<E>,
@@ -666,36 +655,34 @@ impl Tables<'_> {
             _ => (0, 0),
         }
     }
-
-    /// The bin at which sector `s` starts; the plane's length in bins for `s = sectors`.
-    pub(crate) fn sector_start(&self, s: usize) -> usize {
-        let sectors = self.config.sectors();
-        if s >= sectors {
-            let (start, reach) = self.sector(sectors.saturating_sub(1));
-            return start + SECTOR * (reach + 1);
-        }
-        self.sector(s).0
-    }
 }
 
-/// The suffix pass (see [`PolarGrid::finish`]) over the sectors `sectors`, whose bins the two
-/// halves' parts `first` (counts, then weights) and `second` (slopes, then heights) hold from
-/// the first sector's start on.
-pub(crate) fn finish_sectors(
-    first: &mut [f32],
-    second: &mut [f32],
+/// One scan into a bin plane with the sectors of `tables`: the plane emptied, the rays of the
+/// finite points of `points` added as ray ends, then the suffix pass over every sector, which
+/// turns "rays ending in bin" into the bin's weight factor (passing rays times the bin's factors)
+/// and "steepest ray ending in bin" into the bin's lowest passing height [m], from the far range
+/// inwards, across a sector's azimuths at once.
+pub(crate) fn add_scan(
+    bins: &mut [f32],
     tables: &Tables<'_>,
-    sectors: core::ops::Range<usize>,
+    points: &StridedPoints<'_>,
     height_offset: f32,
 ) {
+    clear_bins(bins);
+    add_rays_to(bins, tables, points);
+    suffix_pass(bins, tables, height_offset);
+}
+
+/// The suffix pass (see [`add_scan`]) over every sector of the bin plane `bins`: its first half
+/// holds the counts (then the weights), its second the slopes (then the heights).
+fn suffix_pass(bins: &mut [f32], tables: &Tables<'_>, height_offset: f32) {
     let cfg = tables.config;
     let dr = cfg.range_bin_m;
-    let base = tables.sector_start(sectors.start);
-    for s in sectors {
+    let (first, second) = halves(bins);
+    for s in 0..cfg.sectors() {
         let (start, reach) = tables.sector(s);
         let width = cfg.sector_width(s);
-        let at = start.saturating_sub(base);
-        let rows = at..at + SECTOR * (reach + 1);
+        let rows = start..start + SECTOR * (reach + 1);
         let (Some(counts), Some(slopes)) = (first.get_mut(rows.clone()), second.get_mut(rows))
         else {
             return;
@@ -739,14 +726,14 @@ pub(crate) fn finish_sectors(
 
 /// The two halves of a bin plane: per bin a count (a weight after the suffix pass), then per
 /// bin a slope (a height).
-pub(crate) fn halves(plane: &mut [f32]) -> (&mut [f32], &mut [f32]) {
+fn halves(plane: &mut [f32]) -> (&mut [f32], &mut [f32]) {
     let n = plane.len() / 2;
     let (first, second) = plane.split_at_mut(n);
     (first, second.get_mut(..n).unwrap_or(&mut []))
 }
 
 /// Empties a bin plane: no ray, no slope.
-pub(crate) fn clear_bins(plane: &mut [f32]) {
+fn clear_bins(plane: &mut [f32]) {
     let (counts, slopes) = halves(plane);
     counts.fill(0.0);
     slopes.fill(f32::NAN);
@@ -756,7 +743,7 @@ pub(crate) fn clear_bins(plane: &mut [f32]) {
 /// sectors of `tables`.
 ///
 /// By [`PointChunk`]s, in two passes: every point's bin and slope, then the additions.
-pub(crate) fn add_rays_to(bins: &mut [f32], tables: &Tables<'_>, points: &StridedPoints<'_>) {
+fn add_rays_to(bins: &mut [f32], tables: &Tables<'_>, points: &StridedPoints<'_>) {
     let cfg = tables.config;
     let mut index = [0u32; CHUNK];
     let mut slope = [0.0f32; CHUNK];
@@ -817,7 +804,7 @@ fn round_rays(acc: f32) -> f32 {
 }
 
 /// Remaps the cells from block `first_block` on (cell `first_block * BLOCK_CELLS`, for
-/// `observability.len()` cells) from the bin values `values` (after [`PolarGrid::finish`])
+/// `observability.len()` cells) from the bin values `values` (after [`add_scan`])
 /// through `lut` into the two planes' parts.
 ///
 /// Every block is gathered lane by lane over its slots, without a branch: the compiler turns
