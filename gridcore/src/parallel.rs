@@ -222,9 +222,9 @@ pub(crate) fn exact_rays(
 /// How a merge combines values.
 #[derive(Clone, Copy)]
 enum Merge {
-    /// Observability, or a polar plane's ray counts: summed.
+    /// Observability: summed.
     Sum,
-    /// Min observed height, or a polar plane's slopes: the minimum.
+    /// Min observed height: the minimum.
     Min,
 }
 
@@ -268,8 +268,8 @@ impl Task for MergeTask<'_> {
     }
 }
 
-/// Phase 2: merges `sums` into `sum` (summed) and `mins` into `min` (the minimum), each a plane
-/// or half-plane per other run, as long as its destination, by `parts` bands of each.
+/// Phase 2 (exact): merges `sums` into `sum` (summed) and `mins` into `min` (the minimum), one
+/// plane per other run, as long as its destination, by `parts` bands of each.
 fn merge_runs<P: Parallel>(
     sum: &mut [f32],
     sums: &[&[f32]],

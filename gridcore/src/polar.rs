@@ -85,8 +85,8 @@ impl PolarConfig {
     /// which pass every kept bin (a sector along the grid's long axis keeps more than one
     /// across it; about 30 % of `azimuth_bins * (range_bins + 1)` fall away). Within a sector
     /// the bins are range-major, so that the per-scan suffix pass runs across the sector's
-    /// azimuths at once. On a configuration that fails [`PolarConfig::check`] the value is meaningless but never a
-    /// panic (`16 * sectors * (range_bins + 1)`, saturating).
+    /// azimuths at once. On a configuration that fails [`PolarConfig::check`] the value is
+    /// meaningless but never a panic (`16 * sectors * (range_bins + 1)`, saturating).
     pub fn bins(&self) -> usize {
         if self.check().is_err() {
             return self.full_bins();
@@ -510,10 +510,10 @@ pub struct PolarGrid<B> {
 /// slope z / r among them (second half). The suffix pass that ends it turns them, in place,
 /// into *bin values*: the weight factor (passing rays x azimuth factor x range factor) and the
 /// lowest passing height [m], which [`PolarGrid::remap`] reads (two gathers with one index
-/// where the target has them); the next scan's [`add_scan`] resets them to empty ray ends before the
-/// next scan.
+/// where the target has them); the next scan's [`add_scan`] first resets them to empty ray
+/// ends.
 pub(crate) struct Parts<'a> {
-    /// The two halves: ray ends before `finish`, bin values after (see above).
+    /// The two halves: ray ends before the suffix pass, bin values after (see above).
     pub(crate) bins: &'a mut [f32],
     /// The factors and the sector table, read-only during a scan.
     pub(crate) tables: Tables<'a>,
