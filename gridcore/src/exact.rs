@@ -201,6 +201,16 @@ mod tests {
         assert_eq!(n, 501);
         let (_, n) = cells(0.0, 1.0e6);
         assert_eq!(n, 251);
+        // Slightly oblique, so that the ray never reaches its point's row or column and the
+        // fast loop runs up to the border.
+        for (x, y, want) in [
+            (1.0e6, 1.0, COLS - 500),
+            (-1.0e6, 1.0, 501),
+            (1.0, -1.0e6, ROWS - 250),
+            (1.0, 1.0e6, 251),
+        ] {
+            assert_eq!(cells(x, y).1, want, "ray to ({x}, {y})");
+        }
     }
 
     #[test]
