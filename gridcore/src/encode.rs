@@ -5,7 +5,7 @@
 //! A cell's class is `argmax_k w_k * n[cell][k]` with the weights of [`CLASS_WEIGHTS`], ties going
 //! to the lower class id; a cell with no labelled point is [`UNLABELED`].
 
-use crate::geometry::{floor_f64, grid_coords, CELLS, COLS, ROWS};
+use crate::geometry::{cells_of, CELLS};
 use crate::labels::{LabelMap, CLASSES, CLASS_WEIGHTS, RAW_LABELS, UNLABELED};
 use crate::points::{PointChunk, StridedPoints, CHUNK};
 use crate::Error;
@@ -40,6 +40,9 @@ pub struct CountStats {
 
 /// Per-cell, per-class point counts in caller-provided storage of [`CLASS_COUNTS_LEN`] `u16`
 /// (saturating at 65535 per class and cell).
+///
+/// The storage holds one plane of [`CELLS`] counts per class, class 0 first: neighbouring
+/// points mostly have the same class, so their counts share cache lines.
 #[derive(Debug)]
 pub struct ClassCounts<B> {
     buf: B,
@@ -65,12 +68,11 @@ impl<B: AsRef<[u16]> + AsMut<[u16]>> ClassCounts<B> {
     /// than [`ClassCounts::clear`] when few cells were counted.
     pub fn clear_cells(&mut self, cells: impl IntoIterator<Item = usize>) {
         let counts = self.counts_mut();
-        for cell in cells {
-            let range = cell
-                .checked_mul(CLASSES)
-                .and_then(|start| counts.get_mut(start..start.checked_add(CLASSES)?));
-            if let Some(c) = range {
-                c.fill(0);
+        for cell in cells.into_iter().filter(|&cell| cell < CELLS) {
+            for plane in counts.chunks_exact_mut(CELLS) {
+                if let Some(n) = plane.get_mut(cell) {
+                    *n = 0;
+                }
             }
         }
     }
@@ -94,11 +96,10 @@ impl<B: AsRef<[u16]> + AsMut<[u16]>> ClassCounts<B> {
     /// The 12 counts of cell `index` (all zero for an index outside the grid).
     pub fn cell(&self, index: usize) -> [u16; CLASSES] {
         let mut out = [0; CLASSES];
-        let counts = index
-            .checked_mul(CLASSES)
-            .and_then(|start| self.counts().get(start..start.checked_add(CLASSES)?));
-        if let Some(c) = counts {
-            out.copy_from_slice(c);
+        if index < CELLS {
+            for (o, plane) in out.iter_mut().zip(self.counts().chunks_exact(CELLS)) {
+                *o = plane.get(index).copied().unwrap_or(0);
+            }
         }
         out
     }
@@ -131,11 +132,9 @@ impl<B: AsRef<[u16]> + AsMut<[u16]>> ClassCounts<B> {
             ]
         });
         let counts = self.counts_mut();
-        // By chunks, in two passes (see `PointChunk`): every point's counter, then the
-        // increments.
-        let mut counter = [0u32; CHUNK];
-        let mut class = [0u32; CHUNK];
+        // By chunks, in two passes (see `PointChunk`): every point's cell, then the increments.
         let mut cell = [0u32; CHUNK];
+        let (mut x, mut y) = ([0f32; CHUNK], [0f32; CHUNK]);
         let (want_static, want_moving) = match select {
             Select::All => (true, true),
             Select::Static => (true, false),
@@ -155,49 +154,44 @@ impl<B: AsRef<[u16]> + AsMut<[u16]>> ClassCounts<B> {
                 *w = map.class_of(label);
             }
         }
+        const OUTSIDE: u32 = u32::MAX - 1;
+        const NOT_FINITE: u32 = u32::MAX;
         PointChunk::new().for_each(points, |c, start| {
-            // Three loops, each simple enough to vectorise: the classes (UNLABELED for a point
-            // not counted), the cells (u32::MAX outside the grid), then the counters.
-            let labels = labels.get(start..).unwrap_or(&[]);
-            for (k, (class, &label)) in class.iter_mut().zip(labels).enumerate() {
-                let raw = ((label & 0xffff) as usize).min(RAW_LABELS);
-                // The layers' rule for which points count (`Point::is_finite`), so that no cell
-                // gets a label that every layer shows as empty.
-                let ok = c.finite(k);
-                *class = u32::from(if ok { wanted[raw] } else { UNLABELED });
-            }
-            for (k, cell) in cell.iter_mut().enumerate() {
+            // The cells, in loops simple enough to vectorise: the moved points, their cells,
+            // then `OUTSIDE` for a point outside the grid and `NOT_FINITE` for a point that is
+            // not finite (the layers' rule, `Point::is_finite`, so that no cell gets a label
+            // that every layer shows as empty).
+            for (k, (x, y)) in x.iter_mut().zip(y.iter_mut()).enumerate() {
                 let (px, py, pz) = (c.x[k], c.y[k], c.z[k]);
-                let x = a[0] * px + a[1] * py + a[2] * pz + a[3];
-                let y = b[0] * px + b[1] * py + b[2] * pz + b[3];
-                // `cell_of`, without a branch.
-                let (u, v) = grid_coords(f64::from(x), f64::from(y));
-                let within = (u >= 0.0) & (u < COLS as f64) & (v >= 0.0) & (v < ROWS as f64);
-                // `floor_f64` of the clamped coordinates is their cast, and vectorises.
-                let col = floor_f64(u.clamp(0.0, COLS as f64)) as u32;
-                let row = floor_f64(v.clamp(0.0, ROWS as f64)) as u32;
-                let at = row.wrapping_mul(COLS as u32).wrapping_add(col);
-                *cell = if within { at } else { u32::MAX };
+                *x = a[0] * px + a[1] * py + a[2] * pz + a[3];
+                *y = b[0] * px + b[1] * py + b[2] * pz + b[3];
             }
-            let (mut wanted, mut counted) = (0, 0);
-            let each = counter.iter_mut().zip(class.iter().zip(cell.iter()));
-            for (k, (counter, (&class, &cell))) in each.enumerate() {
-                let ok = (class != u32::from(UNLABELED)) & (k < c.len);
-                let within = cell != u32::MAX;
-                // Below CLASS_COUNTS_LEN when counted; past every counter otherwise.
-                let at = cell.wrapping_mul(CLASSES as u32).wrapping_add(class);
-                *counter = if ok & within { at } else { u32::MAX };
-                wanted += usize::from(ok);
-                counted += usize::from(ok & within);
+            cells_of(&x, &y, &mut cell);
+            for (k, cell) in cell.iter_mut().enumerate() {
+                let outside = if *cell == u32::MAX { OUTSIDE } else { *cell };
+                *cell = if c.finite(k) { outside } else { NOT_FINITE };
             }
-            stats.skipped += c.len - wanted;
-            stats.counted += counted;
-            stats.outside_grid += wanted - counted;
-            for &i in counter.iter().take(c.len) {
-                if let Some(n) = counts.get_mut(i as usize) {
-                    *n = n.saturating_add(1);
+            // Then the increments, the class of each point looked up on the way.
+            let labels = labels.get(start..).unwrap_or(&[]);
+            let (mut wanted_n, mut counted) = (0, 0);
+            for (&cell, &label) in cell.iter().zip(labels).take(c.len) {
+                let class = wanted[((label & 0xffff) as usize).min(RAW_LABELS)];
+                let selected = (class != UNLABELED) & (cell != NOT_FINITE);
+                let ok = selected & (cell < CELLS as u32);
+                // Below CLASS_COUNTS_LEN when counted.
+                let at = u32::from(class)
+                    .wrapping_mul(CELLS as u32)
+                    .wrapping_add(cell);
+                wanted_n += usize::from(selected);
+                counted += usize::from(ok);
+                match counts.get_mut(at as usize) {
+                    Some(n) if ok => *n = n.saturating_add(1),
+                    _ => {}
                 }
             }
+            stats.skipped += c.len - wanted_n;
+            stats.counted += counted;
+            stats.outside_grid += wanted_n - counted;
         });
         Ok(stats)
     }
@@ -207,10 +201,13 @@ impl<B: AsRef<[u16]> + AsMut<[u16]>> ClassCounts<B> {
     pub fn encode(&self, out: &mut [u8]) -> Result<usize, Error> {
         let out = out.get_mut(..CELLS).ok_or(Error::BufferTooShort)?;
         let mut labelled = 0;
-        for (o, c) in out.iter_mut().zip(self.counts().chunks_exact(CLASSES)) {
-            *o = encode_cell(c);
-            labelled += usize::from(*o != UNLABELED);
-        }
+        self.encode_blocks(|start, classes| {
+            let out = out.get_mut(start..).unwrap_or(&mut []);
+            for (o, &class) in out.iter_mut().zip(classes) {
+                *o = class;
+                labelled += usize::from(class != UNLABELED);
+            }
+        });
         Ok(labelled)
     }
 
@@ -220,14 +217,44 @@ impl<B: AsRef<[u16]> + AsMut<[u16]>> ClassCounts<B> {
     pub fn encode_over(&self, out: &mut [u8]) -> Result<usize, Error> {
         let out = out.get_mut(..CELLS).ok_or(Error::BufferTooShort)?;
         let mut n = 0;
-        for (o, c) in out.iter_mut().zip(self.counts().chunks_exact(CLASSES)) {
-            let class = encode_cell(c);
-            if class != UNLABELED {
-                *o = class;
-                n += 1;
+        self.encode_blocks(|start, classes| {
+            let out = out.get_mut(start..).unwrap_or(&mut []);
+            for (o, &class) in out.iter_mut().zip(classes) {
+                if class != UNLABELED {
+                    *o = class;
+                    n += 1;
+                }
             }
-        }
+        });
         Ok(n)
+    }
+
+    /// Calls `f(first cell, classes)` with every cell's [`encode_cell`] class, by blocks of
+    /// cells in order (the last block may be shorter): the argmax runs over the class planes
+    /// for a whole block at once, which vectorises.
+    fn encode_blocks(&self, mut f: impl FnMut(usize, &[u8])) {
+        const BLOCK: usize = 256;
+        let mut best = [UNLABELED; BLOCK];
+        let mut best_score = [0u32; BLOCK];
+        let counts = self.counts();
+        for start in (0..CELLS).step_by(BLOCK) {
+            let len = BLOCK.min(CELLS - start);
+            best.fill(UNLABELED);
+            best_score.fill(0);
+            let planes = counts.chunks_exact(CELLS).zip(CLASS_WEIGHTS.iter());
+            for (k, (plane, &w)) in planes.enumerate() {
+                let plane = plane.get(start..start + len).unwrap_or(&[]);
+                let each = best.iter_mut().zip(best_score.iter_mut()).zip(plane);
+                for ((best, best_score), &n) in each {
+                    // Strictly greater: ties go to the lower class id, as in `encode_cell`.
+                    let score = u32::from(n) * w;
+                    let better = score > *best_score;
+                    *best_score = if better { score } else { *best_score };
+                    *best = if better { k as u8 } else { *best };
+                }
+            }
+            f(start, best.get(..len).unwrap_or(&[]));
+        }
     }
 }
 
@@ -250,6 +277,7 @@ pub fn encode_cell(counts: &[u16]) -> u8 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::geometry::COLS;
 
     #[test]
     fn weighted_argmax_with_ties_to_the_lower_id() {
@@ -262,5 +290,50 @@ mod tests {
         assert_eq!(encode_cell(&c), 4);
         c[0] = 2; // vehicle: 10
         assert_eq!(encode_cell(&c), 0);
+    }
+
+    #[test]
+    fn cells_keep_their_own_counts_and_clear_alone() {
+        extern crate std;
+        use std::vec;
+        // Cells at both ends of the grid and beside each other, each with points of two classes.
+        let cells = [0usize, 1, COLS, CELLS - 1];
+        let mut bytes = vec::Vec::new();
+        let mut labels = vec::Vec::new();
+        for (n, &cell) in cells.iter().enumerate() {
+            let (row, col) = (cell / COLS, cell % COLS);
+            let x = -50.0 + 0.1 * col as f32;
+            let y = 25.0 - 0.1 * row as f32;
+            // n + 1 points of road (raw 40, class 4), one of vegetation (raw 70, class 9).
+            for raw in core::iter::repeat_n(40u32, n + 1).chain([70]) {
+                for v in [x, y, -1.0, 0.5] {
+                    bytes.extend_from_slice(&v.to_ne_bytes());
+                }
+                labels.push(raw);
+            }
+        }
+        let points = StridedPoints::from_kitti_bytes(&bytes).unwrap();
+        let mut counts = ClassCounts::new(vec![0u16; CLASS_COUNTS_LEN]).unwrap();
+        let map = LabelMap::default();
+        counts
+            .add_points(&points, &labels, &map, None, Select::All)
+            .unwrap();
+        let want = |n: usize| {
+            let mut c = [0u16; CLASSES];
+            c[4] = n as u16 + 1;
+            c[9] = 1;
+            c
+        };
+        for (n, &cell) in cells.iter().enumerate() {
+            assert_eq!(counts.cell(cell), want(n), "cell {cell}");
+        }
+        assert_eq!(counts.cell(2), [0; CLASSES]);
+        assert_eq!(counts.cell(CELLS), [0; CLASSES]);
+        counts.clear_cells([1, CELLS - 1, CELLS, usize::MAX]);
+        for (n, &cell) in cells.iter().enumerate() {
+            let cleared = cell == 1 || cell == CELLS - 1;
+            let expected = if cleared { [0; CLASSES] } else { want(n) };
+            assert_eq!(counts.cell(cell), expected, "cell {cell} after clear_cells");
+        }
     }
 }

@@ -122,6 +122,22 @@ pub fn cell_of(x: f32, y: f32) -> Option<CellIndex> {
     cell_of_grid_coords(u, v)
 }
 
+/// Row-major index (`row * COLS + col`, below [`CELLS`]) of the cell of every point
+/// `(x[k], y[k])` into `cell[k]`, or `u32::MAX` for a point outside the grid or not finite:
+/// [`cell_of`] for a chunk of points, without a branch per point, which vectorises.
+#[inline(always)]
+pub(crate) fn cells_of<const N: usize>(x: &[f32; N], y: &[f32; N], cell: &mut [u32; N]) {
+    for ((cell, &x), &y) in cell.iter_mut().zip(x).zip(y) {
+        let (u, v) = grid_coords(f64::from(x), f64::from(y));
+        // Comparisons reject NaN. `floor_f64` of the clamped coordinates is their cast.
+        let within = (u >= 0.0) & (u < COLS as f64) & (v >= 0.0) & (v < ROWS as f64);
+        let col = floor_f64(u.clamp(0.0, COLS as f64)) as u32;
+        let row = floor_f64(v.clamp(0.0, ROWS as f64)) as u32;
+        let at = row.wrapping_mul(COLS as u32).wrapping_add(col);
+        *cell = if within { at } else { u32::MAX };
+    }
+}
+
 /// `floor(x)` (= `x as u32`) for `0 <= x < 2^23`, from float arithmetic and a bit cast only:
 /// `x + 2^23` rounds to the nearest integer `n` (plus 2^23, whose bits then hold `n` in the low
 /// bits), one less where that rounded up. Unlike `as`, which saturates and needs a scalar branch

@@ -1,7 +1,7 @@
 //! The reusable grid mapper: computes the five layers of one scan after another into storage
 //! it was given once, allocating nothing.
 
-use crate::geometry::{floor_f64, grid_coords, CELLS, COLS, ROWS};
+use crate::geometry::{cells_of, CELLS};
 use crate::layers::{GridLayers, Layer, ScanStats, LAYERS_LEN};
 use crate::parallel::exact_rays;
 use crate::points::{PointChunk, StridedPoints, CHUNK};
@@ -316,18 +316,12 @@ impl<'a> Sparse<'a> {
         let offset = self.offset;
         PointChunk::new().for_each(points, |c, _| {
             let (mut finite, mut inside) = (0, 0);
+            cells_of(&c.x, &c.y, &mut cell);
             for (k, (cell, height)) in cell.iter_mut().zip(height.iter_mut()).enumerate() {
-                // `cell_of`, without a branch.
-                let (u, v) = grid_coords(f64::from(c.x[k]), f64::from(c.y[k]));
-                let within = (u >= 0.0) & (u < COLS as f64) & (v >= 0.0) & (v < ROWS as f64);
                 let ok = c.finite(k);
-                // In bounds when `within`: below CELLS, which fits a u32. (`floor_f64` of the
-                // clamped coordinates is their cast, and vectorises.)
-                let col = floor_f64(u.clamp(0.0, COLS as f64)) as u32;
-                let row = floor_f64(v.clamp(0.0, ROWS as f64)) as u32;
-                let at = row.wrapping_mul(COLS as u32).wrapping_add(col);
+                let within = *cell != u32::MAX;
                 // No cell for a point that is not finite or lies outside: past the last.
-                *cell = if ok & within { at } else { u32::MAX };
+                *cell = if ok { *cell } else { u32::MAX };
                 *height = (offset + f64::from(c.z[k])) as f32;
                 finite += usize::from(ok & (k < c.len));
                 inside += usize::from(ok & within & (k < c.len));

@@ -60,19 +60,24 @@ impl Motion {
     }
 }
 
+/// What the reference counted: points counted, outside the grid, skipped.
+type Tally = (usize, usize, usize);
+
 /// The reference grid of a scan: each finite point (all four fields) whose label is selected
 /// and not unlabeled, moved by `motion`, counted in the cell of the README's formula; then the
-/// argmax per cell.
+/// argmax per cell. The other points are skipped, or outside the grid.
 fn reference_grid(
     points: &[[f32; 4]],
     labels: &[u32],
     motion: Option<Motion>,
     select: Select,
-) -> Vec<u8> {
+) -> (Vec<u8>, Tally) {
     let mut counts = vec![[0u32; CLASSES]; CELLS];
+    let mut tally = (0, 0, 0);
     for (p, &word) in points.iter().zip(labels) {
         let class = class_of_raw(word);
         if class == UNLABELED || !selected(word, select) || !p.iter().all(|v| v.is_finite()) {
+            tally.2 += 1;
             continue;
         }
         let (x, y) = match motion {
@@ -83,9 +88,12 @@ fn reference_grid(
         let (c, r) = (u.floor(), v.floor());
         if (0.0..COLS as f64).contains(&c) && (0.0..501.0).contains(&r) {
             counts[r as usize * COLS + c as usize][usize::from(class)] += 1;
+            tally.0 += 1;
+        } else {
+            tally.1 += 1;
         }
     }
-    counts.iter().map(argmax).collect()
+    (counts.iter().map(argmax).collect(), tally)
 }
 
 /// Whether `(x, y)` lies within `margin` m of a cell border, where f32 and f64 arithmetic could
@@ -171,9 +179,10 @@ proptest! {
         let bytes = kitti_bytes(&points);
         let sp = StridedPoints::from_kitti_bytes(&bytes).unwrap();
         let mut counts = ClassCounts::new(vec![0u16; CELLS * CLASSES]).unwrap();
-        counts.add_points(&sp, &labels, &LabelMap::default(), None, select).unwrap();
+        let stats = counts.add_points(&sp, &labels, &LabelMap::default(), None, select).unwrap();
         let out = encode(&counts);
-        let want = reference_grid(&points, &labels, None, select);
+        let (want, tally) = reference_grid(&points, &labels, None, select);
+        prop_assert_eq!((stats.counted, stats.outside_grid, stats.skipped), tally);
         prop_assert!(out == want, "{} cells differ", out.iter().zip(&want).filter(|(a, b)| a != b).count());
         let labelled = want.iter().filter(|&&c| c != UNLABELED).count();
         prop_assert_eq!(counts.encode(&mut vec![0u8; CELLS]).unwrap(), labelled);
@@ -205,9 +214,9 @@ proptest! {
         let stats = counts
             .add_points(&sp, &labels, &LabelMap::default(), Some(&m.isometry()), Select::All)
             .unwrap();
-        prop_assert_eq!(stats.counted + stats.outside_grid + stats.skipped, labels.len());
         let out = encode(&counts);
-        let want = reference_grid(&points, &labels, Some(m), Select::All);
+        let (want, tally) = reference_grid(&points, &labels, Some(m), Select::All);
+        prop_assert_eq!((stats.counted, stats.outside_grid, stats.skipped), tally);
         prop_assert!(out == want, "{:?}: {} cells differ", m, out.iter().zip(&want).filter(|(a, b)| a != b).count());
     }
 }
