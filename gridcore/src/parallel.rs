@@ -11,11 +11,12 @@
 //!   each into dense planes of its own: the mapper's for the first run, `extra` storage for the
 //!   others; (2) the other runs' planes merged into the first, by bands of cells.
 //! - polar mode: (1) the sparse layers (one task) beside all rays and the suffix pass (one task,
-//!   into the polar grid's plane, which it clears first); (2) the remap, by `parts` bands of
+//!   into the polar grid's plane, which it clears first); (2) the remap, by bands of
 //!   cells. The rays and the suffix pass take less time than the sparse layers, so the first
 //!   phase would not end sooner with the rays split too, and a split would add a merge of bin
-//!   planes. Instead, when `parts > 1`, the ray task goes on to remap the first quarter of the
-//!   cells in phase 1, and phase 2 remaps the rest.
+//!   planes. Instead, when `parts > 1`, the ray task goes on to remap the first sixth of the
+//!   cells in phase 1, and phase 2 remaps the rest, by `4 * parts` bands (at most
+//!   [`MAX_PARTS`]) that the threads take as they get free.
 //!
 //! Why the result equals the single-threaded one bit for bit: a ray's contributions are whole
 //! counts (exact in `f32` far beyond any scan) and minima, and neither depends on the order
@@ -34,11 +35,18 @@ use crate::polar::{
 use crate::{Error, Mode};
 
 /// The share of the remap's table blocks that the polar ray task does in phase 1 when a scan
-/// is split (numerator, denominator). On the development VM with AVX-512, in the native build,
-/// the sparse layers took about 1.2 ms and the rays and the suffix pass about 0.7 ms of a 3.9 ms
-/// scan, the remap 1.8 ms: a quarter of the remap fills most of the difference. (On an AVX2 VM
-/// a third did better in the native build and worse in the default one.)
-const EARLY_REMAP: (usize, usize) = (1, 4);
+/// is split (numerator, denominator), to fill the time the sparse layers take longer. How much
+/// longer depends on the CPU. On a VM with AVX-512, in the native build, the sparse layers took
+/// about 1.2 ms and the rays and the suffix pass about 0.7 ms of a 3.9 ms scan, the remap
+/// 1.8 ms: there a quarter of the remap filled most of the difference. On a Zen 2 VM (AVX2),
+/// where the ray task also slows more than the sparse one when both run at once, a quarter made
+/// the ray task the longer one, and a sixth or an eighth did best (two threads: 1.80-1.85x the
+/// single thread in both builds, against 1.60x in the default build with a quarter).
+const EARLY_REMAP: (usize, usize) = (1, 6);
+
+/// Bands of the polar remap per part in phase 2: more tasks than threads, so that a thread
+/// whose bands went faster takes the next one, whatever the first phase left uneven.
+const REMAP_BANDS_PER_PART: usize = 4;
 
 /// Most parts one scan may be split into.
 pub const MAX_PARTS: usize = 16;
@@ -449,9 +457,10 @@ where
 
     /// Computes all five layers of `points`, the dense ones with the polar method, as
     /// [`GridMapper::compute_polar`] does and with the same bits, in `parts` parts (1 to
-    /// [`MAX_PARTS`]) run by `parallel`: two tasks, then `parts` (see the [module](self)).
-    /// `extra` holds at least [`parallel_extra_len`]`(Mode::Polar, parts, lut.config())`
-    /// values: none, so it may be empty (the parameter keeps the two modes' calls alike).
+    /// [`MAX_PARTS`]) run by `parallel`: two tasks, then up to `4 * parts` (see the
+    /// [module](self)). `extra` holds at least
+    /// [`parallel_extra_len`]`(Mode::Polar, parts, lut.config())` values: none, so it may be
+    /// empty (the parameter keeps the two modes' calls alike).
     pub fn compute_polar_parallel<E, B, P>(
         &mut self,
         points: &StridedPoints<'_>,
@@ -521,8 +530,9 @@ where
             let mut obs_bands: [&mut [f32]; MAX_PARTS] = Default::default();
             let mut min_bands: [&mut [f32]; MAX_PARTS] = Default::default();
             // Bands of whole table blocks.
-            let b = bands(obs, parts, BLOCK_CELLS, &mut obs_bands);
-            bands(minh, parts, BLOCK_CELLS, &mut min_bands);
+            let n = (REMAP_BANDS_PER_PART * parts).min(MAX_PARTS);
+            let b = bands(obs, n, BLOCK_CELLS, &mut obs_bands);
+            bands(minh, n, BLOCK_CELLS, &mut min_bands);
             let mut remaps: [RemapTask<'_, E>; MAX_PARTS] =
                 core::array::from_fn(|_| RemapTask::Done);
             let mut first_block = early;

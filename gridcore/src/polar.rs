@@ -80,10 +80,11 @@ impl PolarConfig {
     /// Number of polar bins as stored (407,168 for the default configuration).
     ///
     /// The plane goes by sectors of 16 consecutive azimuth bins (the last may have fewer; its
-    /// rows still take 16 bins), one after the other; a sector keeps only the range bins that a point inside the grid can
-    /// fall into at its azimuths, plus one overflow row for the rays that end beyond them,
-    /// which pass every kept bin (a sector along the grid's long axis keeps more than one
-    /// across it; about 30 % of `azimuth_bins * (range_bins + 1)` fall away). Within a sector
+    /// rows still take 16 bins), one after the other; a sector keeps only the range bins that a
+    /// point inside the grid can fall into at its azimuths, plus one overflow row for the rays
+    /// that end beyond them, which pass every kept bin (a sector along the grid's long axis
+    /// keeps more than one across it; about 30 % of `azimuth_bins * (range_bins + 1)` fall
+    /// away). Within a sector
     /// the bins are range-major, so that the per-scan suffix pass runs across the sector's
     /// azimuths at once. On a configuration that fails [`PolarConfig::check`] the value is
     /// meaningless but never a panic (`16 * sectors * (range_bins + 1)`, saturating).
@@ -492,8 +493,9 @@ impl CellScratch {
 /// [`PolarGrid::required_len`] values.
 ///
 /// Layout: the bin plane in two halves (a value per polar bin in each, the bins by the sectors
-/// of [`PolarConfig::bins`]), then the per-azimuth and per-range factor tables and the sector table (two values per
-/// sector: where it starts in the plane and how many range bins it keeps, as `u32` bits).
+/// of [`PolarConfig::bins`]), then the per-azimuth and per-range factor tables and the sector
+/// table (two values per sector: where it starts in the plane and how many range bins it
+/// keeps, as `u32` bits).
 #[derive(Debug)]
 pub struct PolarGrid<B> {
     buf: B,
