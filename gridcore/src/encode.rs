@@ -135,6 +135,7 @@ impl<B: AsRef<[u16]> + AsMut<[u16]>> ClassCounts<B> {
         // By chunks, in two passes (see `PointChunk`): every point's cell, then the increments.
         let mut cell = [0u32; CHUNK];
         let (mut x, mut y) = ([0f32; CHUNK], [0f32; CHUNK]);
+        let (mut class, mut counter) = ([0u32; CHUNK], [0u32; CHUNK]);
         let (want_static, want_moving) = match select {
             Select::All => (true, true),
             Select::Static => (true, false),
@@ -171,22 +172,30 @@ impl<B: AsRef<[u16]> + AsMut<[u16]>> ClassCounts<B> {
                 let outside = if *cell == u32::MAX { OUTSIDE } else { *cell };
                 *cell = if c.finite(k) { outside } else { NOT_FINITE };
             }
-            // Then the increments, the class of each point looked up on the way.
+            // Then each point's class (a table lookup, scalar), its counter (u32::MAX when not
+            // counted) in a loop that vectorises, and the increments.
             let labels = labels.get(start..).unwrap_or(&[]);
-            let (mut wanted_n, mut counted) = (0, 0);
-            for (&cell, &label) in cell.iter().zip(labels).take(c.len) {
-                let class = wanted[((label & 0xffff) as usize).min(RAW_LABELS)];
-                let selected = (class != UNLABELED) & (cell != NOT_FINITE);
-                let ok = selected & (cell < CELLS as u32);
+            for (class, &label) in class.iter_mut().zip(labels) {
+                *class = u32::from(wanted[((label & 0xffff) as usize).min(RAW_LABELS)]);
+            }
+            // (Sums in u32 and tests for equality only: in the baseline x86-64 build, wider
+            // sums and unsigned comparisons cost several instructions per lane.)
+            let (mut wanted_n, mut counted) = (0u32, 0u32);
+            let len = c.len as u32;
+            let each = counter.iter_mut().zip(cell.iter().zip(class.iter()));
+            for (k, (counter, (&cell, &class))) in (0u32..).zip(each) {
+                let selected = (class != u32::from(UNLABELED)) & (cell != NOT_FINITE) & (k < len);
+                let ok = selected & (cell != OUTSIDE);
                 // Below CLASS_COUNTS_LEN when counted.
-                let at = u32::from(class)
-                    .wrapping_mul(CELLS as u32)
-                    .wrapping_add(cell);
-                wanted_n += usize::from(selected);
-                counted += usize::from(ok);
-                match counts.get_mut(at as usize) {
-                    Some(n) if ok => *n = n.saturating_add(1),
-                    _ => {}
+                let at = class.wrapping_mul(CELLS as u32).wrapping_add(cell);
+                *counter = if ok { at } else { u32::MAX };
+                wanted_n += u32::from(selected);
+                counted += u32::from(ok);
+            }
+            let (wanted_n, counted) = (wanted_n as usize, counted as usize);
+            for &at in counter.iter().take(c.len) {
+                if let Some(n) = counts.get_mut(at as usize) {
+                    *n = n.saturating_add(1);
                 }
             }
             stats.skipped += c.len - wanted_n;
