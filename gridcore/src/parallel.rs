@@ -40,8 +40,8 @@ use crate::{Error, Mode};
 /// about 1.2 ms and the rays and the suffix pass about 0.7 ms of a 3.9 ms scan, the remap
 /// 1.8 ms: there a quarter of the remap filled most of the difference. On a Zen 2 VM (AVX2),
 /// where the ray task also slows more than the sparse one when both run at once, a quarter made
-/// the ray task the longer one, and a sixth or an eighth did best (two threads: 1.80-1.85x the
-/// single thread in both builds, against 1.60x in the default build with a quarter).
+/// the ray task the longer one, and a sixth or an eighth did best (two threads: 1.80-1.86x the
+/// single thread in both builds, against 1.6x in the default build with a quarter).
 const EARLY_REMAP: (usize, usize) = (1, 6);
 
 /// Bands of the polar remap per part in phase 2: more tasks than threads, so that a thread
