@@ -84,10 +84,10 @@ impl PolarConfig {
     /// point inside the grid can fall into at its azimuths, plus one overflow row for the rays
     /// that end beyond them, which pass every kept bin (a sector along the grid's long axis
     /// keeps more than one across it; about 30 % of `azimuth_bins * (range_bins + 1)` fall
-    /// away). Within a sector
-    /// the bins are range-major, so that the per-scan suffix pass runs across the sector's
-    /// azimuths at once. On a configuration that fails [`PolarConfig::check`] the value is
-    /// meaningless but never a panic (`16 * sectors * (range_bins + 1)`, saturating).
+    /// away). Within a sector the bins are range-major, so that the per-scan suffix pass runs
+    /// across the sector's azimuths at once. On a configuration that fails
+    /// [`PolarConfig::check`] the value is meaningless but never a panic (`16 * sectors *
+    /// (range_bins + 1)`, saturating).
     pub fn bins(&self) -> usize {
         if self.check().is_err() {
             return self.full_bins();
