@@ -344,5 +344,14 @@ mod tests {
             let expected = if cleared { [0; CLASSES] } else { want(n) };
             assert_eq!(counts.cell(cell), expected, "cell {cell} after clear_cells");
         }
+        // The storage as documented: one plane of CELLS counts per class, class 0 first.
+        let buf = counts.into_inner();
+        assert_eq!(buf[4 * CELLS], 1, "road at cell 0");
+        assert_eq!(buf[9 * CELLS], 1, "vegetation at cell 0");
+        assert_eq!(buf[4 * CELLS + COLS], 3, "road at cell COLS");
+        assert_eq!(
+            buf.iter().map(|&n| usize::from(n)).sum::<usize>(),
+            1 + 1 + 3 + 1
+        );
     }
 }
