@@ -80,38 +80,59 @@ pub(crate) fn trace(px: f32, py: f32, mut visit: impl FnMut(usize, f64, f64)) {
     // the border parameters' order alone, no step leaves the grid and no cell is the point's.
     // (Where the end lies outside the grid, the loop stops when the ray leaves it: the general
     // loop would return at that step, and so does the check after this loop.)
+    // The loop counts the column and row steps left before the stops rather than comparing
+    // each step's column and row with them: one decrement and test per step, and neither the
+    // column, the row nor their steps take a register in the loop. It makes the step choice
+    // first and then visits the cell with its exit known: the smaller border parameter
+    // (either, where they are equal), clamped to the point. A cell's entry is the parameter of
+    // the border just crossed, which the general loop writes as a maximum: here the entry is
+    // never above either border parameter (they only grow, and a step takes the smaller), so
+    // that maximum is the crossed border's parameter.
     let stop_col = end_col.clamp(-1, COLS as i64);
-    // The row in i32 here (the clamped values fit): a column and a row of one type, stepped
-    // side by side, get packed into one vector register by the compiler, which costs more
-    // than it saves.
-    let stop_row = end_row.clamp(-1, ROWS as i64) as i32;
-    let step_row32 = step_row as i32;
-    let mut row32 = row as i32;
-    while (col != stop_col) & (row32 != stop_row) {
-        visit(index, t_entry, min(min(t_max_col, t_max_row), 1.0));
-        if t_max_col < t_max_row {
-            col += step_col;
-            index = index.wrapping_add_signed(step_col_index);
-            t_entry = t_max_col;
-            t_max_col += t_delta_col;
-        } else if t_max_row < t_max_col {
-            row32 += step_row32;
-            index = index.wrapping_add_signed(step_row_index);
-            t_entry = max(t_entry, t_max_row);
-            t_max_row += t_delta_row;
-        } else {
-            // A corner: diagonally, the column step first as in the general loop.
-            col += step_col;
-            row32 += step_row32;
-            index = index
-                .wrapping_add_signed(step_col_index)
-                .wrapping_add_signed(step_row_index);
-            t_entry = max(t_max_col, t_max_row);
-            t_max_col += t_delta_col;
-            t_max_row += t_delta_row;
+    let stop_row = end_row.clamp(-1, ROWS as i64);
+    let cols_left = stop_col.abs_diff(col);
+    let rows_left = stop_row.abs_diff(row);
+    let (mut n_col, mut n_row) = (cols_left, rows_left);
+    if (n_col != 0) & (n_row != 0) {
+        loop {
+            if t_max_col < t_max_row {
+                visit(index, t_entry, min(t_max_col, 1.0));
+                index = index.wrapping_add_signed(step_col_index);
+                t_entry = t_max_col;
+                t_max_col += t_delta_col;
+                n_col -= 1;
+                if n_col == 0 {
+                    break;
+                }
+            } else if t_max_row < t_max_col {
+                visit(index, t_entry, min(t_max_row, 1.0));
+                index = index.wrapping_add_signed(step_row_index);
+                t_entry = t_max_row;
+                t_max_row += t_delta_row;
+                n_row -= 1;
+                if n_row == 0 {
+                    break;
+                }
+            } else {
+                // A corner: diagonally, as in the general loop.
+                visit(index, t_entry, min(t_max_col, 1.0));
+                index = index
+                    .wrapping_add_signed(step_col_index)
+                    .wrapping_add_signed(step_row_index);
+                t_entry = t_max_col;
+                t_max_col += t_delta_col;
+                t_max_row += t_delta_row;
+                n_col -= 1;
+                n_row -= 1;
+                if (n_col == 0) | (n_row == 0) {
+                    break;
+                }
+            }
         }
     }
-    row = i64::from(row32);
+    // The steps taken, each at most the grid's size.
+    col += step_col * (cols_left - n_col) as i64;
+    row += step_row * (rows_left - n_row) as i64;
     if !(0..COLS as i64).contains(&col) || !(0..ROWS as i64).contains(&row) {
         return;
     }

@@ -183,6 +183,20 @@ impl<E: AsRef<[u32]> + Sync> Task for ScanTask<'_, E> {
     }
 }
 
+/// Where a transmission count stops: the observability plane used to sum 1.0 per ray in f32,
+/// which stops at 2^24 (2^24 + 1 rounds to 2^24); counted in integers, a count is that sum.
+const MAX_COUNT: u32 = 1 << 24;
+
+/// A count, stopped at [`MAX_COUNT`].
+#[inline(always)]
+fn saturated(count: u32) -> u32 {
+    count.min(MAX_COUNT)
+}
+
+/// At most this many points' rays between two saturations of the counts at [`MAX_COUNT`], so
+/// that no count wraps (2^31 + 2^24 < 2^32).
+const POINTS_PER_PASS: usize = 1 << 31;
+
 /// The rays of the finite points of `points` into the exact dense planes `obs` and `minh`,
 /// whatever they held: as [`GridMapper::compute_exact`] computes them.
 pub(crate) fn exact_rays(
@@ -191,6 +205,21 @@ pub(crate) fn exact_rays(
     minh: &mut [f32],
     offset: f64,
 ) {
+    exact_rays_in_passes(points, obs, minh, offset, POINTS_PER_PASS);
+}
+
+/// [`exact_rays`], `per_pass` points at a time (at least one).
+///
+/// While the rays are added, the observability plane holds each cell's count as the bits of a
+/// `u32` (an integer increment is one instruction, against a load, an addition and a store);
+/// the last pass over the planes turns the counts into floats.
+fn exact_rays_in_passes(
+    points: &StridedPoints<'_>,
+    obs: &mut [f32],
+    minh: &mut [f32],
+    offset: f64,
+    per_pass: usize,
+) {
     // One length for both, so that one bounds check per cell covers both.
     let n = obs.len().min(minh.len());
     let (Some(obs), Some(minh)) = (obs.get_mut(..n), minh.get_mut(..n)) else {
@@ -198,30 +227,47 @@ pub(crate) fn exact_rays(
     };
     // The minimum starts at +inf rather than NaN, so that it takes a plain comparison (no
     // height is NaN: finite points and offset); a cell that no ray passed gets its NaN at the
-    // end, from its count.
+    // end, from its count. A count of 0 is the bits of 0.0.
     obs.fill(0.0);
     minh.fill(f32::INFINITY);
-    Sparse::rays(points, |x, y, z| {
-        let zf = f64::from(z);
-        let mut add = |i: usize, t: f64| {
-            let h = (offset + zf * t) as f32;
-            if let (Some(o), Some(m)) = (obs.get_mut(i), minh.get_mut(i)) {
-                *o += 1.0;
-                // A select, not a conditional store (which cells a ray lowers is data).
-                let kept = *m;
-                *m = if h < kept { h } else { kept };
+    let per_pass = per_pass.max(1);
+    let mut start = 0;
+    while start < points.len() {
+        if start > 0 {
+            for o in obs.iter_mut() {
+                *o = f32::from_bits(saturated(o.to_bits()));
             }
-        };
-        // The lowest height in a cell: at its exit going down, at its entry otherwise (one
-        // traversal per case, so that neither tests the sign per cell).
-        if zf < 0.0 {
-            trace(x, y, |i, _, t_exit| add(i, t_exit));
-        } else {
-            trace(x, y, |i, t_entry, _| add(i, t_entry));
         }
-    });
-    for (m, &o) in minh.iter_mut().zip(obs.iter()) {
-        if o == 0.0 {
+        let end = start.saturating_add(per_pass);
+        Sparse::rays(&points.range(start, end), |x, y, z| {
+            let zf = f64::from(z);
+            // Captured by value, so that the height's operands are not read back through a
+            // pointer to this frame on every cell.
+            let (obs, minh) = (&mut *obs, &mut *minh);
+            let mut add = move |i: usize, t: f64| {
+                let h = (offset + zf * t) as f32;
+                if let (Some(o), Some(m)) = (obs.get_mut(i), minh.get_mut(i)) {
+                    *o = f32::from_bits(o.to_bits().wrapping_add(1));
+                    // A select, not a conditional store (which cells a ray lowers is data).
+                    let kept = *m;
+                    *m = if h < kept { h } else { kept };
+                }
+            };
+            // The lowest height in a cell: at its exit going down, at its entry otherwise (one
+            // traversal per case, so that neither tests the sign per cell).
+            if zf < 0.0 {
+                trace(x, y, |i, _, t_exit| add(i, t_exit));
+            } else {
+                trace(x, y, |i, t_entry, _| add(i, t_entry));
+            }
+        });
+        start = end;
+    }
+    for (m, o) in minh.iter_mut().zip(obs.iter_mut()) {
+        let count = o.to_bits();
+        // Exact: the count is at most 2^24.
+        *o = saturated(count) as f32;
+        if count == 0 {
             *m = f32::NAN;
         }
     }
@@ -556,5 +602,82 @@ where
         }
         self.touched = touched;
         Ok(stats)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::CELLS;
+    use std::{vec, vec::Vec};
+
+    #[test]
+    fn a_count_is_the_f32_sum_of_ones_it_replaces() {
+        let checked = [
+            0u32,
+            1,
+            2,
+            1000,
+            MAX_COUNT - 1,
+            MAX_COUNT,
+            MAX_COUNT + 1,
+            MAX_COUNT + 3,
+        ];
+        let mut sum = 0.0f32;
+        let mut n = 0u32;
+        for &c in &checked {
+            while n < c {
+                sum += 1.0;
+                n += 1;
+            }
+            assert_eq!((saturated(c) as f32).to_bits(), sum.to_bits(), "count {c}");
+        }
+        assert_eq!(saturated(u32::MAX), MAX_COUNT);
+    }
+
+    #[test]
+    fn passes_of_any_length_give_the_same_planes() {
+        // Rays in every direction, some points outside the grid, some not finite, several
+        // through the same cells; then the same scan in passes of 1, 2, 7 and 250 points.
+        let mut bytes = Vec::new();
+        let (mut n, mut crossing) = (0, 0);
+        for k in 0..250u32 {
+            let a = k as f32 * 0.37;
+            let r = [0.02, 3.0, 17.5, 40.0, 80.0][k as usize % 5];
+            let z = [-1.7, 0.4, -0.2, 2.5][k as usize % 4];
+            let x = if k % 31 == 30 {
+                f32::NAN
+            } else {
+                r * libm::cosf(a)
+            };
+            for v in [x, r * libm::sinf(a), z, 0.5] {
+                bytes.extend_from_slice(&v.to_ne_bytes());
+            }
+            n += 1;
+            // Within 2 cm of the sensor, a point lies in the sensor's cell (0.1 m wide, centred
+            // on it); every other finite point's ray crosses that cell.
+            crossing += usize::from(x.is_finite() && r > 1.0);
+        }
+        let points = StridedPoints::from_kitti_bytes(&bytes).unwrap();
+        assert_eq!(points.len(), n);
+        let planes = |per_pass: usize| {
+            let (mut obs, mut minh) = (vec![7.0f32; CELLS], vec![-3.0f32; CELLS]);
+            exact_rays_in_passes(&points, &mut obs, &mut minh, 0.25, per_pass);
+            (obs, minh)
+        };
+        let (obs, minh) = planes(POINTS_PER_PASS);
+        let sensor = crate::geometry::SENSOR_CELL.linear();
+        assert_eq!(obs[sensor], crossing as f32);
+        assert!(obs.iter().all(|&o| o == libm::floorf(o) && o >= 0.0));
+        for per_pass in [0, 1, 2, 7, 250] {
+            let (o, m) = planes(per_pass);
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&o), bits(&obs), "observability, {per_pass} per pass");
+            assert_eq!(
+                bits(&m),
+                bits(&minh),
+                "min observed height, {per_pass} per pass"
+            );
+        }
     }
 }
