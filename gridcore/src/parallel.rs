@@ -5,11 +5,13 @@
 //! over the tasks, or scoped threads), and gridcore gives it a slice of [`Task`]s per phase,
 //! each holding disjoint parts of the caller's buffers (no locks, no atomics):
 //!
-//! - exact mode: (1) the sparse layers and statistics of all points (one task), and the rays of
-//!   `parts` interleaved runs of points (run `k` takes points `k`, `k + parts`, ...: a scan
-//!   stored ring by ring has its long rays in some rings, so consecutive runs would be uneven),
-//!   each into dense planes of its own: the mapper's for the first run, `extra` storage for the
-//!   others; (2) the other runs' planes merged into the first, by bands of cells.
+//! - exact mode: (1) `parts` tasks, each the rays of its share of the points into dense planes
+//!   of its own (the mapper's for the first, `extra` storage for the others); the first also
+//!   computes the sparse layers and statistics of all points, and takes fewer rays for it. The
+//!   points are dealt out by chunks of 256 consecutive points, chunk `c` to run `c % 64` and
+//!   each part a range of runs, so that every part has rays from the whole scan (a scan stored
+//!   ring by ring has its long rays in some rings) and neighbouring rays stay together.
+//!   (2) the other parts' planes merged into the first, by bands of cells.
 //! - polar mode: (1) the sparse layers (one task) beside all rays and the suffix pass (one task,
 //!   into the polar grid's plane, which it clears first); (2) the remap, by bands of
 //!   cells. The rays and the suffix pass take less time than the sparse layers, so the first
@@ -33,6 +35,7 @@ use crate::polar::{
     add_scan, remap_cells, Parts, PolarConfig, PolarGrid, PolarLut, Tables, BLOCK_CELLS,
 };
 use crate::{Error, Mode};
+use core::ops::Range;
 
 /// The share of the remap's table blocks that the polar ray task does in phase 1 when a scan
 /// is split (numerator, denominator), to fill the time the sparse layers take longer. How much
@@ -124,9 +127,13 @@ enum ScanTask<'a, E = [u32; 0]> {
         points: StridedPoints<'a>,
         stats: ScanStats,
     },
-    /// Fills its planes whole.
+    /// The rays of the chunks of `points` that [`exact_share`] gives this part, into its
+    /// planes, which it fills whole; first, when it holds them, the sparse layers of all
+    /// points.
     ExactRays {
         points: StridedPoints<'a>,
+        runs: Range<usize>,
+        sparse: Option<(Sparse<'a>, ScanStats)>,
         obs: &'a mut [f32],
         minh: &'a mut [f32],
         offset: f64,
@@ -153,17 +160,25 @@ impl<E: AsRef<[u32]> + Sync> Task for ScanTask<'_, E> {
                 sparse,
                 points,
                 stats,
-            } => {
-                sparse.reset();
-                *stats = sparse.bin(points);
-                sparse.divide();
-            }
+            } => *stats = sparse_layers(sparse, points),
             ScanTask::ExactRays {
                 points,
+                runs,
+                sparse,
                 obs,
                 minh,
                 offset,
-            } => exact_rays(points, obs, minh, *offset),
+            } => {
+                if let Some((sparse, stats)) = sparse {
+                    *stats = sparse_layers(sparse, points);
+                }
+                let points = *points;
+                let chunks = points.len().div_ceil(RUN_CHUNK);
+                let views = (0..chunks)
+                    .filter(|c| runs.contains(&(c % RUNS)))
+                    .map(|c| points.range(c * RUN_CHUNK, (c + 1) * RUN_CHUNK));
+                exact_rays_in_passes(views, obs, minh, *offset, POINTS_PER_PASS);
+            }
             ScanTask::PolarRays {
                 points,
                 bins,
@@ -181,6 +196,47 @@ impl<E: AsRef<[u32]> + Sync> Task for ScanTask<'_, E> {
             ScanTask::Done => {}
         }
     }
+}
+
+/// The sparse layers of `points`, the previous scan's cells emptied first.
+fn sparse_layers(sparse: &mut Sparse<'_>, points: &StridedPoints<'_>) -> ScanStats {
+    sparse.reset();
+    let stats = sparse.bin(points);
+    sparse.divide();
+    stats
+}
+
+/// Exact mode deals the points out to its parts by chunks of `RUN_CHUNK` consecutive points:
+/// chunk `c` belongs to run `c % RUNS`, and each part takes a range of runs. So every part has
+/// chunks from the whole scan (a scan stored ring by ring has its long rays in some rings),
+/// and neighbouring rays, which cross many of the same cells, stay together.
+const RUN_CHUNK: usize = 256;
+
+/// See [`RUN_CHUNK`].
+const RUNS: usize = 64;
+
+/// The sparse layers' time in exact mode, in runs: the part that computes them takes this many
+/// runs fewer. Alone, they take 2.3 ms beside 42 ms of rays for the shared KITTI scan on a Zen
+/// 2 VM (3.5 runs of 64); on two threads, the best share there was 7 to 10 runs (two threads
+/// against one, default build: 1.71x with 0 runs, 1.78x with 4, 1.84x with 7, 1.83x with 10,
+/// 1.71x with 13, in one interleaved run), so the sparse part slows more when both run.
+const SPARSE_RUNS: usize = 8;
+
+/// The runs of part `k` of `parts` in exact mode; part 0 also computes the sparse layers, and
+/// takes [`SPARSE_RUNS`] fewer runs than an even share.
+fn exact_share(k: usize, parts: usize) -> Range<usize> {
+    let parts = parts.max(1);
+    // The parts' shares of runs and sparse layers together, in runs.
+    let bound = |k: usize| {
+        if k == 0 {
+            0
+        } else if k >= parts {
+            RUNS
+        } else {
+            ((RUNS + SPARSE_RUNS) * k / parts).saturating_sub(SPARSE_RUNS)
+        }
+    };
+    bound(k)..bound(k + 1)
 }
 
 /// Where a transmission count stops: the observability plane used to sum 1.0 per ray in f32,
@@ -205,16 +261,23 @@ pub(crate) fn exact_rays(
     minh: &mut [f32],
     offset: f64,
 ) {
-    exact_rays_in_passes(points, obs, minh, offset, POINTS_PER_PASS);
+    exact_rays_in_passes(
+        core::iter::once(*points),
+        obs,
+        minh,
+        offset,
+        POINTS_PER_PASS,
+    );
 }
 
-/// [`exact_rays`], `per_pass` points at a time (at least one).
+/// [`exact_rays`] for the points of all `views`, at most `per_pass` points (at least one)
+/// between two saturations of the counts.
 ///
 /// While the rays are added, the observability plane holds each cell's count as the bits of a
 /// `u32` (an integer increment is one instruction, against a load, an addition and a store);
 /// the last pass over the planes turns the counts into floats.
-fn exact_rays_in_passes(
-    points: &StridedPoints<'_>,
+fn exact_rays_in_passes<'p>(
+    views: impl Iterator<Item = StridedPoints<'p>>,
     obs: &mut [f32],
     minh: &mut [f32],
     offset: f64,
@@ -231,37 +294,44 @@ fn exact_rays_in_passes(
     obs.fill(0.0);
     minh.fill(f32::INFINITY);
     let per_pass = per_pass.max(1);
-    let mut start = 0;
-    while start < points.len() {
-        if start > 0 {
-            for o in obs.iter_mut() {
-                *o = f32::from_bits(saturated(o.to_bits()));
-            }
-        }
-        let end = start.saturating_add(per_pass);
-        Sparse::rays(&points.range(start, end), |x, y, z| {
-            let zf = f64::from(z);
-            // Captured by value, so that the height's operands are not read back through a
-            // pointer to this frame on every cell.
-            let (obs, minh) = (&mut *obs, &mut *minh);
-            let mut add = move |i: usize, t: f64| {
-                let h = (offset + zf * t) as f32;
-                if let (Some(o), Some(m)) = (obs.get_mut(i), minh.get_mut(i)) {
-                    *o = f32::from_bits(o.to_bits().wrapping_add(1));
-                    // A select, not a conditional store (which cells a ray lowers is data).
-                    let kept = *m;
-                    *m = if h < kept { h } else { kept };
+    // Points whose rays were added since the counts were last saturated (below `per_pass`
+    // before each pass).
+    let mut since = 0usize;
+    for view in views {
+        let mut start = 0;
+        while start < view.len() {
+            if since >= per_pass {
+                for o in obs.iter_mut() {
+                    *o = f32::from_bits(saturated(o.to_bits()));
                 }
-            };
-            // The lowest height in a cell: at its exit going down, at its entry otherwise (one
-            // traversal per case, so that neither tests the sign per cell).
-            if zf < 0.0 {
-                trace(x, y, |i, _, t_exit| add(i, t_exit));
-            } else {
-                trace(x, y, |i, t_entry, _| add(i, t_entry));
+                since = 0;
             }
-        });
-        start = end;
+            let end = start.saturating_add(per_pass - since).min(view.len());
+            since += end - start;
+            Sparse::rays(&view.range(start, end), |x, y, z| {
+                let zf = f64::from(z);
+                // Captured by value, so that the height's operands are not read back through
+                // a pointer to this frame on every cell.
+                let (obs, minh) = (&mut *obs, &mut *minh);
+                let mut add = move |i: usize, t: f64| {
+                    let h = (offset + zf * t) as f32;
+                    if let (Some(o), Some(m)) = (obs.get_mut(i), minh.get_mut(i)) {
+                        *o = f32::from_bits(o.to_bits().wrapping_add(1));
+                        // A select, not a conditional store (which cells a ray lowers is data).
+                        let kept = *m;
+                        *m = if h < kept { h } else { kept };
+                    }
+                };
+                // The lowest height in a cell: at its exit going down, at its entry otherwise
+                // (one traversal per case, so that neither tests the sign per cell).
+                if zf < 0.0 {
+                    trace(x, y, |i, _, t_exit| add(i, t_exit));
+                } else {
+                    trace(x, y, |i, t_entry, _| add(i, t_entry));
+                }
+            });
+            start = end;
+        }
     }
     for (m, o) in minh.iter_mut().zip(obs.iter_mut()) {
         let count = o.to_bits();
@@ -452,36 +522,35 @@ where
             offset,
         } = self.setup(extra, parts, need)?;
         let mut extras = extra.chunks_exact_mut(2 * CELLS);
-        let mut tasks: [ScanTask<'_>; MAX_PARTS + 1] = core::array::from_fn(|_| ScanTask::Done);
-        tasks[0] = ScanTask::Sparse {
-            sparse,
-            points: *points,
-            stats: ScanStats::default(),
-        };
-        let mut first = Some((obs, minh));
-        for (k, task) in tasks.iter_mut().enumerate().skip(1).take(parts) {
-            let run = points.every(k - 1, parts);
-            let (o, m) = match first.take() {
-                Some(planes) => planes,
+        let mut tasks: [ScanTask<'_>; MAX_PARTS] = core::array::from_fn(|_| ScanTask::Done);
+        let mut first = Some((obs, minh, sparse));
+        for (k, task) in tasks.iter_mut().enumerate().take(parts) {
+            let (o, m, sparse) = match first.take() {
+                Some((o, m, sparse)) => (o, m, Some((sparse, ScanStats::default()))),
                 None => {
                     let Some(e) = extras.next() else { break };
-                    e.split_at_mut(CELLS)
+                    let (o, m) = e.split_at_mut(CELLS);
+                    (o, m, None)
                 }
             };
             *task = ScanTask::ExactRays {
-                points: run,
+                points: *points,
+                runs: exact_share(k, parts),
+                sparse,
                 obs: o,
                 minh: m,
                 offset,
             };
         }
-        parallel.run_tasks(&mut tasks[..parts + 1]);
+        parallel.run_tasks(&mut tasks[..parts]);
         let mut it = tasks.into_iter();
-        let (sparse, stats) = match it.next() {
-            Some(ScanTask::Sparse { sparse, stats, .. }) => (sparse, stats),
-            _ => return Err(Error::InvalidConfig),
-        };
-        let Some(ScanTask::ExactRays { obs, minh, .. }) = it.next() else {
+        let Some(ScanTask::ExactRays {
+            obs,
+            minh,
+            sparse: Some((sparse, stats)),
+            ..
+        }) = it.next()
+        else {
             return Err(Error::InvalidConfig);
         };
         // Phase 2: the other runs' planes into the first, band by band.
@@ -609,7 +678,7 @@ where
 mod tests {
     use super::*;
     use crate::geometry::CELLS;
-    use std::{vec, vec::Vec};
+    use std::{format, vec, vec::Vec};
 
     #[test]
     fn a_count_is_the_f32_sum_of_ones_it_replaces() {
@@ -636,9 +705,28 @@ mod tests {
     }
 
     #[test]
-    fn passes_of_any_length_give_the_same_planes() {
+    fn exact_shares_cover_every_run_once_and_the_sparse_part_takes_fewer() {
+        for parts in 1..=MAX_PARTS {
+            let shares: Vec<_> = (0..parts).map(|k| exact_share(k, parts)).collect();
+            assert_eq!(shares[0].start, 0, "{parts} parts");
+            assert_eq!(shares[parts - 1].end, RUNS, "{parts} parts");
+            for w in shares.windows(2) {
+                assert_eq!(w[0].end, w[1].start, "{parts} parts: {shares:?}");
+            }
+            // Even shares of runs and sparse layers together: within one run of each other.
+            let load = |k: usize| shares[k].len() + if k == 0 { SPARSE_RUNS } else { 0 };
+            let (lo, hi) = (0..parts)
+                .map(load)
+                .fold((usize::MAX, 0), |(lo, hi), l| (lo.min(l), hi.max(l)));
+            assert!(hi - lo <= 1, "{parts} parts: {shares:?}");
+        }
+    }
+
+    #[test]
+    fn views_and_passes_of_any_length_give_the_same_planes() {
         // Rays in every direction, some points outside the grid, some not finite, several
-        // through the same cells; then the same scan in passes of 1, 2, 7 and 250 points.
+        // through the same cells; then the same scan in passes of 1, 2, 7 and 250 points, and
+        // in views of 9 points and of 1, with passes longer and shorter than the views.
         let mut bytes = Vec::new();
         let (mut n, mut crossing) = (0, 0);
         for k in 0..250u32 {
@@ -660,24 +748,32 @@ mod tests {
         }
         let points = StridedPoints::from_kitti_bytes(&bytes).unwrap();
         assert_eq!(points.len(), n);
-        let planes = |per_pass: usize| {
+        // The scan whole, or in views of `view` points (the last one shorter).
+        let planes = |view: usize, per_pass: usize| {
             let (mut obs, mut minh) = (vec![7.0f32; CELLS], vec![-3.0f32; CELLS]);
-            exact_rays_in_passes(&points, &mut obs, &mut minh, 0.25, per_pass);
+            let views = (0..n.div_ceil(view)).map(|v| points.range(v * view, (v + 1) * view));
+            exact_rays_in_passes(views, &mut obs, &mut minh, 0.25, per_pass);
             (obs, minh)
         };
-        let (obs, minh) = planes(POINTS_PER_PASS);
+        let (obs, minh) = planes(n, POINTS_PER_PASS);
         let sensor = crate::geometry::SENSOR_CELL.linear();
         assert_eq!(obs[sensor], crossing as f32);
         assert!(obs.iter().all(|&o| o == libm::floorf(o) && o >= 0.0));
-        for per_pass in [0, 1, 2, 7, 250] {
-            let (o, m) = planes(per_pass);
+        for (view, per_pass) in [
+            (n, 0),
+            (n, 1),
+            (n, 2),
+            (n, 7),
+            (n, 250),
+            (9, 7),
+            (9, 4),
+            (1, 3),
+        ] {
+            let (o, m) = planes(view, per_pass);
             let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-            assert_eq!(bits(&o), bits(&obs), "observability, {per_pass} per pass");
-            assert_eq!(
-                bits(&m),
-                bits(&minh),
-                "min observed height, {per_pass} per pass"
-            );
+            let what = format!("views of {view}, {per_pass} per pass");
+            assert_eq!(bits(&o), bits(&obs), "observability, {what}");
+            assert_eq!(bits(&m), bits(&minh), "min observed height, {what}");
         }
     }
 }

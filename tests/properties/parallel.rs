@@ -113,3 +113,40 @@ fn too_many_parts_or_too_little_storage_is_an_error() {
         Err(gridcore::Error::InvalidConfig)
     );
 }
+
+/// Exact mode deals points out to its parts by chunks of 256 (see `gridcore::parallel`), which
+/// the point sets above are too small to reach: a scan of 40,000 of their points, for every
+/// part of every chunk, in several splits and on threads.
+#[test]
+fn a_large_scan_in_parts_equals_the_single_threaded_call() {
+    use proptest::strategy::ValueTree;
+    use proptest::test_runner::TestRunner;
+    let mut runner = TestRunner::deterministic();
+    let mut points = Vec::new();
+    while points.len() < 40_000 {
+        points.extend(point_set().new_tree(&mut runner).unwrap().current());
+    }
+    let before = &points[..points.len() / 3];
+    let (b0, b1) = (kitti_bytes(before), kitti_bytes(&points));
+    let (s0, s1) = (
+        StridedPoints::from_kitti_bytes(&b0).unwrap(),
+        StridedPoints::from_kitti_bytes(&b1).unwrap(),
+    );
+    for mode in [Mode::Exact, Mode::Polar] {
+        let mut single = mapper(mode, 1.73);
+        single.compute(&s0).unwrap();
+        let want_stats = single.compute(&s1).unwrap();
+        let want = single.layers().as_slice().to_vec();
+        for (parts, name, (stats, got)) in [
+            (2, "threads", in_parts(mode, 1.73, &s0, &s1, 2, &Threads)),
+            (3, "reversed", in_parts(mode, 1.73, &s0, &s1, 3, &Reversed)),
+            (16, "threads", in_parts(mode, 1.73, &s0, &s1, 16, &Threads)),
+        ] {
+            assert_eq!(stats, want_stats, "{parts} parts ({name}, {mode:?})");
+            assert!(
+                same(&got, &want),
+                "{parts} parts ({name}, {mode:?}) differ from one"
+            );
+        }
+    }
+}
