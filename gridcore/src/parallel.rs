@@ -222,19 +222,18 @@ const RUNS: usize = 64;
 /// 1.71x with 13, in one interleaved run), so the sparse part slows more when both run.
 const SPARSE_RUNS: usize = 8;
 
-/// The runs of part `k` of `parts` in exact mode; part 0 also computes the sparse layers, and
-/// takes [`SPARSE_RUNS`] fewer runs than an even share.
+/// The runs of part `k` of `parts` in exact mode. Part 0 also computes the sparse layers: it
+/// takes an even share of runs and sparse layers together, less the sparse layers (no run
+/// where they alone take more than a share), and the other parts share the rest evenly.
 fn exact_share(k: usize, parts: usize) -> Range<usize> {
     let parts = parts.max(1);
-    // The parts' shares of runs and sparse layers together, in runs.
-    let bound = |k: usize| {
-        if k == 0 {
-            0
-        } else if k >= parts {
-            RUNS
-        } else {
-            ((RUNS + SPARSE_RUNS) * k / parts).saturating_sub(SPARSE_RUNS)
-        }
+    let first = ((RUNS + SPARSE_RUNS) / parts)
+        .saturating_sub(SPARSE_RUNS)
+        .min(RUNS);
+    let bound = |k: usize| match k {
+        0 => 0,
+        k if k >= parts => RUNS,
+        k => first + (RUNS - first) * (k - 1) / (parts - 1),
     };
     bound(k)..bound(k + 1)
 }
@@ -705,7 +704,7 @@ mod tests {
     }
 
     #[test]
-    fn exact_shares_cover_every_run_once_and_the_sparse_part_takes_fewer() {
+    fn exact_shares_cover_every_run_once_and_balance_the_sparse_layers() {
         for parts in 1..=MAX_PARTS {
             let shares: Vec<_> = (0..parts).map(|k| exact_share(k, parts)).collect();
             assert_eq!(shares[0].start, 0, "{parts} parts");
@@ -713,12 +712,22 @@ mod tests {
             for w in shares.windows(2) {
                 assert_eq!(w[0].end, w[1].start, "{parts} parts: {shares:?}");
             }
-            // Even shares of runs and sparse layers together: within one run of each other.
+            // Even shares of runs and sparse layers together: the other parts within one run
+            // of each other, and the first within one run of them too, unless the sparse
+            // layers alone take as much as their share (then it has no run).
             let load = |k: usize| shares[k].len() + if k == 0 { SPARSE_RUNS } else { 0 };
-            let (lo, hi) = (0..parts)
-                .map(load)
-                .fold((usize::MAX, 0), |(lo, hi), l| (lo.min(l), hi.max(l)));
+            let others = (1..parts).map(load);
+            let lo = others.clone().min().unwrap_or(load(0));
+            let hi = others.max().unwrap_or(load(0));
             assert!(hi - lo <= 1, "{parts} parts: {shares:?}");
+            if shares[0].is_empty() && parts > 1 {
+                assert!(SPARSE_RUNS + 1 >= hi, "{parts} parts: {shares:?}");
+            } else {
+                assert!(
+                    load(0) + 1 >= hi && load(0) <= lo + 1,
+                    "{parts} parts: {shares:?}"
+                );
+            }
         }
     }
 
