@@ -151,10 +151,10 @@ where
             minh,
             offset,
         } = self.scan()?;
-        sp.reset();
-        let stats = sp.bin(points);
+        // The rays first: with the sparse layers first, the rays took about 11 % longer on a
+        // Zen 2 VM (44.5 against 49.8 ms for the shared KITTI scan, default build).
         exact_rays(points, obs, minh, offset);
-        sp.divide();
+        let stats = sp.compute(points);
         self.touched = sp.touched();
         Ok(stats)
     }
@@ -184,9 +184,7 @@ where
             minh,
             ..
         } = self.scan()?;
-        sp.reset();
-        let stats = sp.bin(points);
-        sp.divide();
+        let stats = sp.compute(points);
         let touched = sp.touched();
         grid.add_scan(points, height_offset);
         grid.remap(lut, obs, minh);
@@ -284,8 +282,17 @@ impl<'a> Sparse<'a> {
         }
     }
 
+    /// The sparse layers of `points`: the previous scan's cells emptied, every finite point
+    /// binned, the intensity sums divided.
+    pub(crate) fn compute(&mut self, points: &StridedPoints<'_>) -> ScanStats {
+        self.reset();
+        let stats = self.bin(points);
+        self.divide();
+        stats
+    }
+
     /// Empties the cells the previous scan touched.
-    pub(crate) fn reset(&mut self) {
+    fn reset(&mut self) {
         for &i in self.touched.get(..self.n_touched).unwrap_or(&[]) {
             let i = i as usize;
             for layer in [
@@ -306,7 +313,7 @@ impl<'a> Sparse<'a> {
 
     /// Bins every finite point: by [`PointChunk`]s, in two passes, every point's cell and
     /// height, then the additions.
-    pub(crate) fn bin(&mut self, points: &StridedPoints<'_>) -> ScanStats {
+    fn bin(&mut self, points: &StridedPoints<'_>) -> ScanStats {
         let mut stats = ScanStats {
             points: points.len(),
             ..ScanStats::default()
@@ -381,7 +388,7 @@ impl<'a> Sparse<'a> {
     }
 
     /// Divides the intensity sums by the counts (once, after [`Sparse::bin`]).
-    pub(crate) fn divide(&mut self) {
+    fn divide(&mut self) {
         for &i in self.touched.get(..self.n_touched).unwrap_or(&[]) {
             let i = i as usize;
             if let (Some(s), Some(&c)) = (self.planes.get_mut(i), self.counts.get(i)) {

@@ -128,8 +128,8 @@ enum ScanTask<'a, E = [u32; 0]> {
         stats: ScanStats,
     },
     /// The rays of the chunks of `points` that [`exact_share`] gives this part, into its
-    /// planes, which it fills whole; first, when it holds them, the sparse layers of all
-    /// points.
+    /// planes, which it fills whole; then, when it holds them, the sparse layers of all points
+    /// (in this order, as [`GridMapper::compute_exact`]).
     ExactRays {
         points: StridedPoints<'a>,
         runs: Range<usize>,
@@ -160,7 +160,7 @@ impl<E: AsRef<[u32]> + Sync> Task for ScanTask<'_, E> {
                 sparse,
                 points,
                 stats,
-            } => *stats = sparse_layers(sparse, points),
+            } => *stats = sparse.compute(points),
             ScanTask::ExactRays {
                 points,
                 runs,
@@ -169,15 +169,15 @@ impl<E: AsRef<[u32]> + Sync> Task for ScanTask<'_, E> {
                 minh,
                 offset,
             } => {
-                if let Some((sparse, stats)) = sparse {
-                    *stats = sparse_layers(sparse, points);
-                }
                 let points = *points;
                 let chunks = points.len().div_ceil(RUN_CHUNK);
                 let views = (0..chunks)
                     .filter(|c| runs.contains(&(c % RUNS)))
                     .map(|c| points.range(c * RUN_CHUNK, (c + 1) * RUN_CHUNK));
                 exact_rays_in_passes(views, obs, minh, *offset, POINTS_PER_PASS);
+                if let Some((sparse, stats)) = sparse {
+                    *stats = sparse.compute(&points);
+                }
             }
             ScanTask::PolarRays {
                 points,
@@ -196,14 +196,6 @@ impl<E: AsRef<[u32]> + Sync> Task for ScanTask<'_, E> {
             ScanTask::Done => {}
         }
     }
-}
-
-/// The sparse layers of `points`, the previous scan's cells emptied first.
-fn sparse_layers(sparse: &mut Sparse<'_>, points: &StridedPoints<'_>) -> ScanStats {
-    sparse.reset();
-    let stats = sparse.bin(points);
-    sparse.divide();
-    stats
 }
 
 /// Exact mode deals the points out to its parts by chunks of `RUN_CHUNK` consecutive points:
