@@ -24,6 +24,8 @@ endfunction()
 gridcore_example(minimal minimal.cpp)
 gridcore_example(bad_input bad_input.cpp)
 gridcore_example(cloud_check_test cloud_check_test.cpp)
+# The plain program that exact mode's speed is compared with: gridcore's header only.
+gridcore_example(plain_exact plain_exact.cpp)
 # The segmenter example needs a package built with GRIDCORE_FEATURES=infer.
 if(gridcore_INFER)
   gridcore_example(segment segment.cpp)

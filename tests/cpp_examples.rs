@@ -321,6 +321,82 @@ fn minimal_against_the_shared_library_equals_semgrid_layers() {
     same_layers(out.path(), &b.expected);
 }
 
+/// The shared real scans (six KITTI HDL-64E, one RELLIS-3D Ouster), where this checkout has
+/// `../shared` beside it (CI always has).
+fn shared_scans() -> Vec<PathBuf> {
+    let data = root().join("../shared/data");
+    let mut scans = Vec::new();
+    for dir in [
+        "kitti-velodyne-unlabelled-6frames/sequences/unknown/velodyne",
+        "rellis3d-00000-000104/sequences/00000/velodyne",
+    ] {
+        let Ok(entries) = std::fs::read_dir(data.join(dir)) else {
+            notice(&format!(
+                "../shared/data/{dir} not found; its scans skipped"
+            ));
+            continue;
+        };
+        let mut bins: Vec<PathBuf> = entries
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.extension().is_some_and(|x| x == "bin"))
+            .collect();
+        bins.sort();
+        scans.extend(bins);
+    }
+    scans
+}
+
+/// `cpp_examples/plain_exact`, the plain program that the README compares exact mode's speed
+/// with, gives exact mode's layers bit for bit: on the simulated scan and the shared real ones.
+/// (It is written from the definitions and calls no gridcore function, so this is also an
+/// independent check of exact mode on whole scans.)
+#[test]
+fn the_plain_program_gives_exact_modes_layers() {
+    let Some(b) = built() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let mut scans = vec![(b.scan.clone(), b.expected.clone())];
+    for (k, scan) in shared_scans().into_iter().enumerate() {
+        let expected = dir.path().join(format!("{k}.npy"));
+        run(
+            Command::new(env!("CARGO_BIN_EXE_semgrid"))
+                .arg("layers")
+                .arg(&scan)
+                .arg("-o")
+                .arg(&expected),
+            "semgrid layers",
+        );
+        scans.push((scan, expected));
+    }
+    for (scan, expected) in &scans {
+        let out = tempfile::tempdir().unwrap();
+        run(
+            Command::new(b.plain.join("plain_exact"))
+                .arg(scan)
+                .arg(out.path()),
+            "plain_exact",
+        );
+        assert!(
+            npy_data(&out.path().join("layers.npy")) == npy_data(expected),
+            "plain_exact's layers of {} differ from semgrid layers",
+            scan.display()
+        );
+    }
+    // The bench line's format, which the README's comparison reads.
+    let text = run(
+        Command::new(b.plain.join("plain_exact"))
+            .arg(&b.scan)
+            .arg(dir.path())
+            .args(["--bench", "2"]),
+        "plain_exact --bench",
+    );
+    assert!(
+        text.lines().last().is_some_and(
+            |l| l.starts_with("layers mode=plain points=") && l.contains(" median_ms=")
+        ),
+        "{text}"
+    );
+}
+
 #[test]
 fn minimal_is_clean_under_valgrind() {
     let Some(b) = built() else { return };
