@@ -299,28 +299,13 @@ fn exact_rays_in_passes<'p>(
             }
             let end = start.saturating_add(per_pass - since).min(view.len());
             since += end - start;
-            Sparse::rays(&view.range(start, end), |x, y, z| {
-                let zf = f64::from(z);
-                // Captured by value, so that the height's operands are not read back through
-                // a pointer to this frame on every cell.
-                let (obs, minh) = (&mut *obs, &mut *minh);
-                let mut add = move |i: usize, t: f64| {
-                    let h = (offset + zf * t) as f32;
-                    if let (Some(o), Some(m)) = (obs.get_mut(i), minh.get_mut(i)) {
-                        *o = f32::from_bits(o.to_bits().wrapping_add(1));
-                        // A select, not a conditional store (which cells a ray lowers is data).
-                        let kept = *m;
-                        *m = if h < kept { h } else { kept };
-                    }
-                };
-                // The lowest height in a cell: at its exit going down, at its entry otherwise
-                // (one traversal per case, so that neither tests the sign per cell).
-                if zf < 0.0 {
-                    trace(x, y, |i, _, t_exit| add(i, t_exit));
-                } else {
-                    trace(x, y, |i, t_entry, _| add(i, t_entry));
-                }
-            });
+            let view = view.range(start, end);
+            // Heights relative to the sensor (offset 0, the default) skip the addition.
+            if offset == 0.0 {
+                Sparse::rays(&view, |x, y, z| ray::<true>(x, y, z, obs, minh, offset));
+            } else {
+                Sparse::rays(&view, |x, y, z| ray::<false>(x, y, z, obs, minh, offset));
+            }
             start = end;
         }
     }
@@ -331,6 +316,40 @@ fn exact_rays_in_passes<'p>(
         if count == 0 {
             *m = f32::NAN;
         }
+    }
+}
+
+/// Adds the ray from the sensor to `(x, y, z)`: one transmission and its lowest height in every
+/// cell it passes. `ZERO_OFFSET` where `offset` is 0.0: then the height is `z * t` rounded to
+/// f32, without adding the offset, and the same bits. (`offset + p` differs from `p` only
+/// for `p = -0.0`, which does not occur: `z + 0.0` is never -0.0, and going down the parameter
+/// is a cell's exit, above 0, whose product with an f32 is never too small for an f64.)
+#[inline(always)]
+fn ray<const ZERO_OFFSET: bool>(
+    x: f32,
+    y: f32,
+    z: f32,
+    obs: &mut [f32],
+    minh: &mut [f32],
+    offset: f64,
+) {
+    let zf = f64::from(z) + 0.0;
+    let mut add = move |i: usize, t: f64| {
+        let p = zf * t;
+        let h = if ZERO_OFFSET { p } else { offset + p } as f32;
+        if let (Some(o), Some(m)) = (obs.get_mut(i), minh.get_mut(i)) {
+            *o = f32::from_bits(o.to_bits().wrapping_add(1));
+            // A select, not a conditional store (which cells a ray lowers is data).
+            let kept = *m;
+            *m = if h < kept { h } else { kept };
+        }
+    };
+    // The lowest height in a cell: at its exit going down, at its entry otherwise (one
+    // traversal per case, so that neither tests the sign per cell).
+    if zf < 0.0 {
+        trace(x, y, |i, _, t_exit| add(i, t_exit));
+    } else {
+        trace(x, y, |i, t_entry, _| add(i, t_entry));
     }
 }
 
@@ -670,6 +689,54 @@ mod tests {
     use super::*;
     use crate::geometry::CELLS;
     use std::{format, vec, vec::Vec};
+
+    #[test]
+    fn a_zero_offset_skips_the_addition_with_the_same_bits() {
+        // Rays down, up and level, to points with z of both zeros and of the smallest f32
+        // magnitudes, inside the grid and beyond it: without the addition of the offset 0.0,
+        // the planes must be those of the general path with that offset, bit for bit.
+        let zs = [
+            -0.0f32,
+            0.0,
+            f32::from_bits(1),
+            -f32::from_bits(1),
+            f32::MIN_POSITIVE,
+            -1.7,
+            2.5,
+        ];
+        let ends = [(3.0f32, 1.0f32), (-20.0, 7.3), (0.05, -0.02), (1.0e6, -3.0)];
+        // One ray at a time, so that no other ray's lower height hides a difference.
+        let planes = |zero: bool, x: f32, y: f32, z: f32| {
+            let (mut obs, mut minh) = (vec![0.0f32; CELLS], vec![f32::INFINITY; CELLS]);
+            if zero {
+                ray::<true>(x, y, z, &mut obs, &mut minh, 0.0);
+            } else {
+                ray::<false>(x, y, z, &mut obs, &mut minh, 0.0);
+            }
+            let bits = |v: &[f32]| v.iter().map(|h| h.to_bits()).collect::<Vec<_>>();
+            (bits(&obs), bits(&minh))
+        };
+        for &(x, y) in &ends {
+            for &z in &zs {
+                let (zero, general) = (planes(true, x, y, z), planes(false, x, y, z));
+                assert!(
+                    zero.0 == general.0,
+                    "counts of the ray to ({x}, {y}, {z:e})"
+                );
+                assert!(
+                    zero.1 == general.1,
+                    "heights of the ray to ({x}, {y}, {z:e})"
+                );
+            }
+        }
+        // Not vacuous: a ray up to z = -0.0 has the height +0.0 at the sensor (its entry), which
+        // `z * t` alone would give as -0.0.
+        let (_, minh) = planes(true, 3.0, 1.0, -0.0);
+        assert_eq!(
+            minh[crate::geometry::SENSOR_CELL.linear()],
+            0.0f32.to_bits()
+        );
+    }
 
     #[test]
     fn a_count_is_the_f32_sum_of_ones_it_replaces() {
