@@ -513,7 +513,10 @@ pub struct PolarGrid<B> {
 /// into *bin values*: the weight factor (passing rays x azimuth factor x range factor) and the
 /// lowest passing height [m], which [`PolarGrid::remap`] reads (two gathers with one index
 /// where the target has them); the next scan's [`add_scan`] first resets them to empty ray
-/// ends.
+/// ends. Where no ray ends or passes, the slope and the height are +inf (the height NaN in
+/// the first range bin, +inf times 0): above every real one, so that plain comparisons take
+/// the minima, which NaN-aware minima took with a NaN there (three instructions instead of one
+/// per vector of bins). The same bits for every scan whose slopes are finite.
 pub(crate) struct Parts<'a> {
     /// The two halves: ray ends before the suffix pass, bin values after (see above).
     pub(crate) bins: &'a mut [f32],
@@ -694,7 +697,7 @@ fn suffix_pass(bins: &mut [f32], tables: &Tables<'_>, height_offset: f32) {
             .get(s * SECTOR..s * SECTOR + width)
             .unwrap_or(&[]);
         let mut passing = [0.0f32; SECTOR];
-        let mut steepest = [f32::NAN; SECTOR];
+        let mut steepest = [f32::INFINITY; SECTOR];
         let mut rows = counts
             .chunks_exact_mut(SECTOR)
             .zip(slopes.chunks_exact_mut(SECTOR))
@@ -720,7 +723,11 @@ fn suffix_pass(bins: &mut [f32], tables: &Tables<'_>, height_offset: f32) {
                 *weight = *passing * azimuth_factor * range_factor;
                 *height = height_offset + *steepest * r;
                 *passing += ending;
-                *steepest = steepest.min(ending_slope);
+                *steepest = if ending_slope < *steepest {
+                    ending_slope
+                } else {
+                    *steepest
+                };
             }
         }
     }
@@ -734,11 +741,11 @@ fn halves(plane: &mut [f32]) -> (&mut [f32], &mut [f32]) {
     (first, second.get_mut(..n).unwrap_or(&mut []))
 }
 
-/// Empties a bin plane: no ray, no slope.
+/// Empties a bin plane: no ray, no slope (+inf, see [`Parts`]).
 fn clear_bins(plane: &mut [f32]) {
     let (counts, slopes) = halves(plane);
     counts.fill(0.0);
-    slopes.fill(f32::NAN);
+    slopes.fill(f32::INFINITY);
 }
 
 /// Adds the rays of the finite points of `points` to the ray ends of `bins`, a plane with the
@@ -783,7 +790,7 @@ fn add_rays_to(bins: &mut [f32], tables: &Tables<'_>, points: &StridedPoints<'_>
             let i = i as usize;
             if let (Some(count), Some(steepest)) = (counts.get_mut(i), slopes.get_mut(i)) {
                 *count += 1.0;
-                *steepest = steepest.min(s);
+                *steepest = if s < *steepest { s } else { *steepest };
             }
         }
     });
@@ -835,7 +842,7 @@ pub(crate) fn remap_cells<E: AsRef<[u32]>>(
         let block = slots.get(ends[0] as usize..ends[1] as usize).unwrap_or(&[]);
         let (block, _) = block.as_chunks::<BLOCK_CELLS>();
         let mut acc = [0.0f32; BLOCK_CELLS];
-        let mut low = [f32::NAN; BLOCK_CELLS];
+        let mut low = [f32::INFINITY; BLOCK_CELLS];
         for slot in block {
             for lane in 0..BLOCK_CELLS {
                 let p = slot[lane];
@@ -843,7 +850,11 @@ pub(crate) fn remap_cells<E: AsRef<[u32]>>(
                 let i = (p & BIN_MASK).min(last) as usize;
                 let (weight, lowest_height) = (weights[i], heights[i]);
                 acc[lane] += (p >> BIN_BITS) as f32 * weight;
-                low[lane] = low[lane].min(lowest_height);
+                low[lane] = if lowest_height < low[lane] {
+                    lowest_height
+                } else {
+                    low[lane]
+                };
             }
         }
         let cells = obs.iter_mut().zip(minh.iter_mut());
@@ -935,8 +946,10 @@ mod tests {
 
     #[test]
     fn the_blocked_remap_equals_a_plain_per_cell_remap() {
-        // A coarse configuration keeps the table small; the bin values are made up, with NaN
-        // heights and heights below every real one where a wrong padding would pick them up.
+        // A coarse configuration keeps the table small; the bin values are made up, with heights
+        // below every real one where a wrong padding would pick them up. As after a scan's
+        // suffix pass, a bin without a passing ray (weight 0) has no height (+inf, or NaN at
+        // range 0), and every other bin a finite one.
         let cfg = PolarConfig {
             azimuth_bins: 64,
             range_bin_m: 1.0,
@@ -952,9 +965,10 @@ mod tests {
         for k in 0..bins {
             let h = (k * 7919 % 1000) as f32 / 100.0 - 5.0;
             values[k] = (k % 13) as f32 * 0.37;
-            values[bins + k] = match k % 5 {
-                0 => f32::NAN,
-                1 => -1000.0 - k as f32,
+            values[bins + k] = match (k % 13, k % 5) {
+                (0, 0) => f32::NAN,
+                (0, _) => f32::INFINITY,
+                (_, 1) => -1000.0 - k as f32,
                 _ => h,
             };
         }
