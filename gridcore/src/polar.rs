@@ -692,43 +692,44 @@ fn suffix_pass(bins: &mut [f32], tables: &Tables<'_>, height_offset: f32) {
         else {
             return;
         };
-        let azimuth_factor = tables
-            .azimuth_factor
-            .get(s * SECTOR..s * SECTOR + width)
-            .unwrap_or(&[]);
+        // The sector's azimuth factors, 0 past its width (a last sector narrower than 16 bins
+        // keeps 16 in each row; no point and no table entry uses the others): whole rows of
+        // 16 bins, so that the loop over a row vectorises.
+        let mut azimuth_factor = [0.0f32; SECTOR];
+        let factors = tables.azimuth_factor.get(s * SECTOR..s * SECTOR + width);
+        for (a, &f) in azimuth_factor.iter_mut().zip(factors.unwrap_or(&[])) {
+            *a = f;
+        }
         let mut passing = [0.0f32; SECTOR];
         let mut steepest = [f32::INFINITY; SECTOR];
-        let mut rows = counts
-            .chunks_exact_mut(SECTOR)
-            .zip(slopes.chunks_exact_mut(SECTOR))
-            .rev();
+        let (count_rows, _) = counts.as_chunks_mut::<SECTOR>();
+        let (slope_rows, _) = slopes.as_chunks_mut::<SECTOR>();
+        let mut rows = count_rows.iter_mut().zip(slope_rows.iter_mut()).rev();
         // The overflow row seeds the accumulators: rays that pass every kept range bin.
         if let Some((over_counts, over_slopes)) = rows.next() {
-            passing.copy_from_slice(over_counts);
-            steepest.copy_from_slice(over_slopes);
+            passing = *over_counts;
+            steepest = *over_slopes;
         }
         for ((weights, heights), j) in rows.zip((0..reach).rev()) {
             let range_factor = tables.range_factor.get(j).copied().unwrap_or(0.0);
             let r_in = j as f32 * dr;
             let r_out = r_in + dr;
-            let acc = passing
-                .iter_mut()
-                .zip(steepest.iter_mut())
-                .zip(azimuth_factor.iter());
-            let bins = weights.iter_mut().zip(heights.iter_mut());
-            for ((weight, height), ((passing, steepest), &azimuth_factor)) in bins.zip(acc) {
-                // Ray ends in, bin values out (the same two slots).
-                let (ending, ending_slope) = (*weight, *height);
-                let r = if *steepest < 0.0 { r_out } else { r_in };
-                *weight = *passing * azimuth_factor * range_factor;
-                *height = height_offset + *steepest * r;
-                *passing += ending;
-                *steepest = if ending_slope < *steepest {
-                    ending_slope
+            // Ray ends in, bin values out (the same two slots), a row at a time through
+            // locals, which the compiler keeps in vector registers.
+            let (ending, ending_slope) = (*weights, *heights);
+            let (mut w, mut h) = ([0.0f32; SECTOR], [0.0f32; SECTOR]);
+            for k in 0..SECTOR {
+                let r = if steepest[k] < 0.0 { r_out } else { r_in };
+                w[k] = passing[k] * azimuth_factor[k] * range_factor;
+                h[k] = height_offset + steepest[k] * r;
+                passing[k] += ending[k];
+                steepest[k] = if ending_slope[k] < steepest[k] {
+                    ending_slope[k]
                 } else {
-                    *steepest
+                    steepest[k]
                 };
             }
+            (*weights, *heights) = (w, h);
         }
     }
 }
@@ -942,6 +943,95 @@ mod tests {
         // The default plane keeps 71 % of the full one.
         let cfg = PolarConfig::default();
         assert_eq!((cfg.bins(), cfg.full_bins()), (407_168, 575_488));
+    }
+
+    #[test]
+    fn a_scans_bin_values_are_those_of_a_plain_per_bin_count() {
+        // Every kept bin's weight and lowest passing height after `add_scan`, against counting
+        // for each bin the rays of its azimuth that end in a farther range bin. 1000 azimuth
+        // bins leave a last sector of 8: its other lanes must not disturb the real ones.
+        use std::vec::Vec;
+        for (azimuth_bins, range_bin_m, offset) in [(1024, 0.1, 0.0), (1000, 0.3, 1.73)] {
+            let cfg = PolarConfig {
+                azimuth_bins,
+                range_bin_m,
+            };
+            let mut grid = PolarGrid::new(
+                vec![0.0f32; PolarGrid::<&mut [f32]>::required_len(cfg).unwrap()],
+                cfg,
+            )
+            .unwrap();
+            // Rings of points at every azimuth, near and far (past the grid too), and a few
+            // that are not rays (at the sensor, not finite).
+            let mut records: Vec<[f32; 4]> = Vec::new();
+            for k in 0..3000 {
+                let theta = k as f32 * 0.0021;
+                let r = [2.3f32, 7.9, 19.4, 41.0, 75.0][k % 5] + (k % 7) as f32 * 0.11;
+                let z = [-1.7f32, -0.4, 0.0, 0.9, 3.2][k % 3 + (k % 4) / 2];
+                records.push([r * theta.cos(), r * theta.sin(), z, 0.5]);
+            }
+            records.push([0.0, 0.0, 1.0, 0.5]);
+            records.push([f32::NAN, 1.0, 1.0, 0.5]);
+            let bytes: Vec<u8> = records
+                .iter()
+                .flatten()
+                .flat_map(|v| v.to_ne_bytes())
+                .collect();
+            let points = StridedPoints::from_kitti_bytes(&bytes).unwrap();
+            grid.add_scan(&points, offset);
+            let range_bins = cfg.range_bins();
+            // Per azimuth bin: each ray's range bin and slope.
+            let mut rays: Vec<Vec<(usize, f32)>> = vec![Vec::new(); azimuth_bins as usize];
+            for p in &records {
+                let r = sqrtf(p[0] * p[0] + p[1] * p[1]);
+                if p.iter().all(|v| v.is_finite()) && r > 0.0 {
+                    let (a, j) = polar_bin(&cfg, range_bins, p[0], p[1], r);
+                    rays[a].push((j, p[2] / r));
+                }
+            }
+            let Parts { bins, tables } = grid.parts();
+            let half = bins.len() / 2;
+            let mut start = 0;
+            let mut checked = 0;
+            for s in 0..cfg.sectors() {
+                let reach = cfg.reach(s);
+                for lane in 0..cfg.sector_width(s) {
+                    let a = s * SECTOR + lane;
+                    for j in 0..reach {
+                        let passing: Vec<f32> = rays[a]
+                            .iter()
+                            .filter(|&&(end, _)| end > j)
+                            .map(|&(_, slope)| slope)
+                            .collect();
+                        let steepest = passing.iter().copied().fold(f32::INFINITY, f32::min);
+                        let weight = passing.len() as f32
+                            * tables.azimuth_factor[a]
+                            * tables.range_factor[j];
+                        let r_in = j as f32 * range_bin_m;
+                        let r = if steepest < 0.0 {
+                            r_in + range_bin_m
+                        } else {
+                            r_in
+                        };
+                        let i = start + j * SECTOR + lane;
+                        assert_eq!(
+                            bins[i].to_bits(),
+                            weight.to_bits(),
+                            "weight, bin ({a}, {j})"
+                        );
+                        if passing.is_empty() {
+                            assert!(!bins[half + i].is_finite(), "height, bin ({a}, {j})");
+                        } else {
+                            let h = offset + steepest * r;
+                            assert_eq!(bins[half + i].to_bits(), h.to_bits(), "height ({a}, {j})");
+                            checked += 1;
+                        }
+                    }
+                }
+                start += SECTOR * (reach + 1);
+            }
+            assert!(checked > 1000, "{checked} bins with rays");
+        }
     }
 
     #[test]
