@@ -16,7 +16,7 @@
 //!   into the polar grid's plane, which it clears first); (2) the remap, by bands of
 //!   cells. The rays and the suffix pass take less time than the sparse layers, so the first
 //!   phase would not end sooner with the rays split too, and a split would add a merge of bin
-//!   planes. Instead, when `parts > 1`, the ray task goes on to remap the first sixth of the
+//!   planes. Instead, when `parts > 1`, the ray task goes on to remap the first third of the
 //!   cells in phase 1, and phase 2 remaps the rest, by `4 * parts` bands (at most
 //!   [`MAX_PARTS`]) that the threads take as they get free.
 //!
@@ -39,13 +39,15 @@ use core::ops::Range;
 
 /// The share of the remap's table blocks that the polar ray task does in phase 1 when a scan
 /// is split (numerator, denominator), to fill the time the sparse layers take longer. How much
-/// longer depends on the CPU. On a VM with AVX-512, in the native build, the sparse layers took
-/// about 1.2 ms and the rays and the suffix pass about 0.7 ms of a 3.9 ms scan, the remap
-/// 1.8 ms: there a quarter of the remap filled most of the difference. On a Zen 2 VM (AVX2),
-/// where the ray task also slows more than the sparse one when both run at once, a quarter made
-/// the ray task the longer one, and a sixth or an eighth did best (two threads: 1.80-1.86x the
-/// single thread in both builds, against 1.6x in the default build with a quarter).
-const EARLY_REMAP: (usize, usize) = (1, 6);
+/// longer depends on the CPU and on the code: on a VM with AVX-512, in the native build, the
+/// sparse layers took about 1.2 ms and the rays and the suffix pass about 0.7 ms of a 3.9 ms
+/// scan, the remap 1.8 ms, and a quarter of the remap filled most of the difference. On a Zen
+/// 2 VM (AVX2), where the ray task also slows more than the sparse one when both run at once,
+/// a sixth did best until the suffix pass was vectorised; since, the rays and the suffix pass
+/// take about half of the sparse layers' time there, and a third does best (two threads,
+/// fifteen interleaved rounds, medians: 3.44 / 3.31 / 3.21 / 3.18 ms native and 3.85 / 3.70 /
+/// 3.65 / 3.70 ms default for a sixth, a quarter, a third and two fifths).
+const EARLY_REMAP: (usize, usize) = (1, 3);
 
 /// Bands of the polar remap per part in phase 2: more tasks than threads, so that a thread
 /// whose bands went faster takes the next one, whatever the first phase left uneven.
