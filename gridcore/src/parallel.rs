@@ -324,7 +324,7 @@ fn exact_rays_in_passes<'p>(
 /// Adds the ray from the sensor to `(x, y, z)`: one transmission and its lowest height in every
 /// cell it passes. `ZERO_OFFSET` where `offset` is 0.0: then the height is `z * t` rounded to
 /// f32, without adding the offset, and the same bits. (`offset + p` differs from `p` only
-/// for `p = -0.0`, which does not occur: `z + 0.0` is never -0.0, and going down the parameter
+/// for `p = -0.0`, which does not occur: `z + 0.0` is never -0.0, and going down, the parameter
 /// is a cell's exit, above 0, whose product with an f32 is never too small for an f64.)
 #[inline(always)]
 fn ray<const ZERO_OFFSET: bool>(
