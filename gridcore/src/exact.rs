@@ -94,41 +94,29 @@ pub(crate) fn trace(px: f32, py: f32, mut visit: impl FnMut(usize, f64, f64)) {
     let rows_left = stop_row.abs_diff(row);
     let (mut n_col, mut n_row) = (cols_left, rows_left);
     if (n_col != 0) & (n_row != 0) {
-        loop {
-            if t_max_col < t_max_row {
-                visit(index, t_entry, min(t_max_col, 1.0));
-                index = index.wrapping_add_signed(step_col_index);
-                t_entry = t_max_col;
-                t_max_col += t_delta_col;
-                n_col -= 1;
-                if n_col == 0 {
-                    break;
-                }
-            } else if t_max_row < t_max_col {
-                visit(index, t_entry, min(t_max_row, 1.0));
-                index = index.wrapping_add_signed(step_row_index);
-                t_entry = t_max_row;
-                t_max_row += t_delta_row;
-                n_row -= 1;
-                if n_row == 0 {
-                    break;
-                }
-            } else {
-                // A corner: diagonally, as in the general loop.
-                visit(index, t_entry, min(t_max_col, 1.0));
-                index = index
-                    .wrapping_add_signed(step_col_index)
-                    .wrapping_add_signed(step_row_index);
-                t_entry = t_max_col;
-                t_max_col += t_delta_col;
-                t_max_row += t_delta_row;
-                n_col -= 1;
-                n_row -= 1;
-                if (n_col == 0) | (n_row == 0) {
-                    break;
-                }
-            }
+        // The compiled loop steps along its first axis in fewer instructions than along its
+        // second (it makes the first arm an inner loop, and the second arm's way back copies
+        // registers), so the axis with more steps (the smaller delta) goes first: two copies
+        // of the loop. Its arms are symmetric (a corner steps both ways), so which axis goes
+        // first does not change what is visited.
+        let mut f = Fast {
+            index,
+            t_entry,
+            t: [t_max_col, t_max_row],
+            n: [n_col, n_row],
+        };
+        if t_delta_col <= t_delta_row {
+            let (delta, step) = ([t_delta_col, t_delta_row], [step_col_index, step_row_index]);
+            fast_loop(&mut f, delta, step, &mut visit);
+            ([t_max_col, t_max_row], [n_col, n_row]) = (f.t, f.n);
+        } else {
+            f.t.swap(0, 1);
+            f.n.swap(0, 1);
+            let (delta, step) = ([t_delta_row, t_delta_col], [step_row_index, step_col_index]);
+            fast_loop(&mut f, delta, step, &mut visit);
+            ([t_max_row, t_max_col], [n_row, n_col]) = (f.t, f.n);
         }
+        (index, t_entry) = (f.index, f.t_entry);
     }
     // The steps taken, each at most the grid's size.
     col += step_col * (cols_left - n_col) as i64;
@@ -175,6 +163,73 @@ pub(crate) fn trace(px: f32, py: f32, mut visit: impl FnMut(usize, f64, f64)) {
             t_max_row += t_delta_row;
         }
     }
+}
+
+/// The state of [`trace`]'s fast loop, along a first and a second axis (the columns and the
+/// rows, or the rows and the columns): the cell, the last border's parameter, the next
+/// borders' parameters and the steps left to the stops.
+#[derive(Clone, Copy)]
+struct Fast {
+    index: usize,
+    t_entry: f64,
+    t: [f64; 2],
+    n: [u64; 2],
+}
+
+/// [`trace`]'s fast loop (see there), `delta` and `step` along the axes of `f`.
+#[inline(always)]
+fn fast_loop(
+    f: &mut Fast,
+    [d0, d1]: [f64; 2],
+    [s0, s1]: [isize; 2],
+    visit: &mut impl FnMut(usize, f64, f64),
+) {
+    let min = |a: f64, b: f64| if a < b { a } else { b };
+    let Fast {
+        mut index,
+        mut t_entry,
+        t: [mut t0, mut t1],
+        n: [mut n0, mut n1],
+    } = *f;
+    loop {
+        if t0 < t1 {
+            visit(index, t_entry, min(t0, 1.0));
+            index = index.wrapping_add_signed(s0);
+            t_entry = t0;
+            t0 += d0;
+            n0 -= 1;
+            if n0 == 0 {
+                break;
+            }
+        } else if t1 < t0 {
+            visit(index, t_entry, min(t1, 1.0));
+            index = index.wrapping_add_signed(s1);
+            t_entry = t1;
+            t1 += d1;
+            n1 -= 1;
+            if n1 == 0 {
+                break;
+            }
+        } else {
+            // A corner: diagonally, as in the general loop.
+            visit(index, t_entry, min(t0, 1.0));
+            index = index.wrapping_add_signed(s0).wrapping_add_signed(s1);
+            t_entry = t0;
+            t0 += d0;
+            t1 += d1;
+            n0 -= 1;
+            n1 -= 1;
+            if (n0 == 0) | (n1 == 0) {
+                break;
+            }
+        }
+    }
+    *f = Fast {
+        index,
+        t_entry,
+        t: [t0, t1],
+        n: [n0, n1],
+    };
 }
 
 #[cfg(test)]
