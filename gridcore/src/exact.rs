@@ -16,6 +16,26 @@ fn origin() -> (f64, f64) {
     grid_coords(0.0, 0.0)
 }
 
+/// The smaller of two border parameters, by a plain comparison (they are never NaN).
+#[inline(always)]
+fn min(a: f64, b: f64) -> f64 {
+    if a < b {
+        a
+    } else {
+        b
+    }
+}
+
+/// The larger of two border parameters (see [`min`]).
+#[inline(always)]
+fn max(a: f64, b: f64) -> f64 {
+    if a > b {
+        a
+    } else {
+        b
+    }
+}
+
 /// Calls `visit(index, t_entry, t_exit)` for every cell the xy projection of the ray from the
 /// sensor origin to `(px, py)` transmits through, in order from the sensor outwards. `t` is the
 /// ray parameter in `[0, 1]` (0 at the sensor, 1 at the point). The cell holding the point is
@@ -69,8 +89,6 @@ pub(crate) fn trace(px: f32, py: f32, mut visit: impl FnMut(usize, f64, f64)) {
         };
         ((border - v0) / dv, 1.0 / dv.abs())
     };
-    let min = |a: f64, b: f64| if a < b { a } else { b };
-    let max = |a: f64, b: f64| if a > b { a } else { b };
 
     let mut index = SENSOR_CELL.linear();
     let mut t_entry = 0.0f64;
@@ -184,7 +202,6 @@ fn fast_loop(
     [s0, s1]: [isize; 2],
     visit: &mut impl FnMut(usize, f64, f64),
 ) {
-    let min = |a: f64, b: f64| if a < b { a } else { b };
     let Fast {
         mut index,
         mut t_entry,
