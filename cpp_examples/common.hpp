@@ -3,6 +3,8 @@
 
 #include <gridcore.h>
 
+#include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <cstdint>
 #include <cstdio>
@@ -84,5 +86,22 @@ inline void write_pgm(const std::string &path, const float *layer, float lo, flo
 
 inline const char *const kLayerNames[GRIDCORE_LAYERS] = {"intensity", "min_detected_height", "max_detected_height",
                                                         "observability", "min_observed_height"};
+
+// Times `reps` calls of `run` and prints the line of `semgrid bench layers`
+// (`layers mode=MODE points=N median_ms=... min_ms=... max_ms=...`), which the README's
+// comparisons and the tests read.
+template <typename F>
+void bench_layers(int reps, const char *mode, size_t points, F run) {
+  if (reps <= 0) return;
+  std::vector<double> ms;
+  for (int r = 0; r < reps; ++r) {
+    const auto t0 = std::chrono::steady_clock::now();
+    run();
+    ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+  }
+  std::sort(ms.begin(), ms.end());
+  std::printf("layers mode=%s points=%zu median_ms=%.3f min_ms=%.3f max_ms=%.3f\n", mode, points, ms[ms.size() / 2],
+              ms.front(), ms.back());
+}
 
 }  // namespace example

@@ -6,8 +6,6 @@
 // is computed in T parts on T threads (gridcore_mapper_compute_parallel): the same layers.
 #include "common.hpp"
 
-#include <algorithm>
-#include <chrono>
 #include <cstring>
 #include <iostream>
 
@@ -54,17 +52,8 @@ int main(int argc, char **argv) {
       example::write_pgm(out + "/" + example::kLayerNames[l] + ".pgm", view, ranges[l][0], ranges[l][1]);
     }
 
-    if (reps > 0) {
-      std::vector<double> ms;
-      for (int r = 0; r < reps; ++r) {
-        const auto t0 = std::chrono::steady_clock::now();
-        example::check(compute(mapper, bytes, count, nullptr), "compute");
-        ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
-      }
-      std::sort(ms.begin(), ms.end());
-      std::printf("layers mode=%s points=%zu median_ms=%.3f min_ms=%.3f max_ms=%.3f\n", polar ? "polar" : "exact", count,
-                  ms[ms.size() / 2], ms.front(), ms.back());
-    }
+    example::bench_layers(reps, polar ? "polar" : "exact", count,
+                          [&] { example::check(compute(mapper, bytes, count, nullptr), "compute"); });
     gridcore_mapper_free(mapper);
     return 0;
   } catch (const std::exception &e) {

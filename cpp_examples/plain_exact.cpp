@@ -17,7 +17,6 @@
 #include "common.hpp"
 
 #include <algorithm>
-#include <chrono>
 #include <cstring>
 #include <iostream>
 
@@ -130,17 +129,7 @@ int main(int argc, char **argv) {
     for (const auto *plane : {&p.intensity, &p.lo, &p.hi, &p.obs, &p.minh})
       layers.insert(layers.end(), plane->begin(), plane->end());
     example::write_npy(out + "/layers.npy", layers, GRIDCORE_LAYERS);
-    if (reps > 0) {
-      std::vector<double> ms;
-      for (int r = 0; r < reps; ++r) {
-        const auto t0 = std::chrono::steady_clock::now();
-        compute(pts, p);
-        ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
-      }
-      std::sort(ms.begin(), ms.end());
-      std::printf("layers mode=plain points=%zu median_ms=%.3f min_ms=%.3f max_ms=%.3f\n", pts.size() / 4,
-                  ms[ms.size() / 2], ms.front(), ms.back());
-    }
+    example::bench_layers(reps, "plain", pts.size() / 4, [&] { compute(pts, p); });
     return 0;
   } catch (const std::exception &e) {
     std::cerr << "plain_exact: error: " << e.what() << "\n";
