@@ -305,7 +305,8 @@ gridcore_status gridcore_mapper_compute(gridcore_mapper *mapper,
  As `gridcore_mapper_compute`, with the scan split into `threads` parts (1 to 16) computed
  on as many threads (the calling one and `threads - 1` started for the call): the same
  layers, bit for bit. In exact mode the first call with a thread count allocates the parts'
- planes (4 MB per part beyond the first), kept for later calls; polar mode needs none.
+ storage (6 MB per part beyond the first: two planes and space to sort its points), kept
+ for later calls; polar mode needs none.
  `threads = 1` is `gridcore_mapper_compute`.
 
  # Safety

@@ -84,7 +84,7 @@ impl Mapper {
     }
 
     /// Computes the layers of one scan split into `parts` parts (1 to 16) run on rayon's pool:
-    /// the same bits as [`Mapper::compute`]. In exact mode each part beyond the first takes 4 MB
+    /// the same bits as [`Mapper::compute`]. In exact mode each part beyond the first takes 6 MB
     /// of extra storage, made on the first call; polar mode takes none.
     pub fn compute_parallel(
         &mut self,

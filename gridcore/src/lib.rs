@@ -58,6 +58,7 @@ pub mod geometry;
 pub mod labels;
 mod layers;
 mod mapper;
+mod order;
 pub mod parallel;
 mod points;
 pub mod polar;

@@ -55,8 +55,9 @@ impl MapperConfig {
     }
 }
 
-/// Length in `u32` elements of the mapper's scratch buffer: per-cell point counts and the list
-/// of cells the current scan touched.
+/// Length in `u32` elements of the mapper's scratch buffer: per-cell point counts (in exact
+/// mode, before the sparse layers, space for the points sorted by azimuth) and the list of
+/// cells the current scan touched.
 pub const SCRATCH_LEN: usize = 2 * CELLS;
 
 /// Computes grid maps into caller-provided storage: a layer buffer of [`LAYERS_LEN`] `f32`
@@ -132,10 +133,11 @@ where
             sparse,
             obs,
             minh,
-            scratch,
+            counts,
+            touched,
         } = split(&mut self.layers, &mut self.scratch)?;
         Ok(Scan {
-            sparse: Sparse::new(sparse, scratch, self.touched, offset),
+            sparse: Sparse::new(sparse, counts, touched, self.touched, offset),
             obs,
             minh,
             offset,
@@ -152,8 +154,9 @@ where
             offset,
         } = self.scan()?;
         // The rays first: with the sparse layers first, the rays took about 11 % longer on a
-        // Zen 2 VM (44.5 against 49.8 ms for the shared KITTI scan, default build).
-        exact_rays(points, obs, minh, offset);
+        // Zen 2 VM (44.5 against 49.8 ms for the shared KITTI scan, default build). They sort
+        // the points by azimuth in the sparse layers' per-cell counts, which are free until then.
+        sp.with_ray_space(|space| exact_rays(points, obs, minh, offset, space));
         let stats = sp.compute(points);
         self.touched = sp.touched();
         Ok(stats)
@@ -226,8 +229,9 @@ pub(crate) struct Planes<'a> {
     pub(crate) sparse: &'a mut [f32],
     pub(crate) obs: &'a mut [f32],
     pub(crate) minh: &'a mut [f32],
-    /// Per-cell counts and the touched-cell list (`SCRATCH_LEN`).
-    pub(crate) scratch: &'a mut [u32],
+    /// The scratch: per-cell counts, then the touched-cell list (`CELLS` each).
+    pub(crate) counts: &'a mut [u32; CELLS],
+    pub(crate) touched: &'a mut [u32],
 }
 
 /// The parts of the storage, checked on every scan: `AsMut` may hand out a shorter slice than
@@ -247,11 +251,16 @@ pub(crate) fn split<'a, F: AsMut<[f32]>, U: AsMut<[u32]>>(
     // In bounds: l holds exactly LAYERS_LEN = 5 * CELLS values.
     let (sparse, dense) = l.split_at_mut(Layer::Observability.offset());
     let (obs, minh) = dense.split_at_mut(CELLS);
+    // Always `Some`: the scratch holds exactly SCRATCH_LEN = 2 * CELLS values.
+    let (counts, touched) = scratch
+        .split_first_chunk_mut::<CELLS>()
+        .ok_or(Error::BufferTooShort)?;
     Ok(Planes {
         sparse,
         obs,
         minh,
-        scratch,
+        counts,
+        touched,
     })
 }
 
@@ -259,7 +268,7 @@ pub(crate) fn split<'a, F: AsMut<[f32]>, U: AsMut<[u32]>>(
 /// intensity sum is accumulated in f32 in the intensity plane and divided once at the end.
 pub(crate) struct Sparse<'a> {
     planes: &'a mut [f32],
-    counts: &'a mut [u32],
+    counts: &'a mut [u32; CELLS],
     touched: &'a mut [u32],
     n_touched: usize,
     offset: f64,
@@ -268,11 +277,11 @@ pub(crate) struct Sparse<'a> {
 impl<'a> Sparse<'a> {
     pub(crate) fn new(
         planes: &'a mut [f32],
-        scratch: &'a mut [u32],
+        counts: &'a mut [u32; CELLS],
+        touched: &'a mut [u32],
         n_touched: usize,
         offset: f64,
     ) -> Self {
-        let (counts, touched) = scratch.split_at_mut(scratch.len() / 2);
         Self {
             planes,
             counts,
@@ -344,13 +353,6 @@ impl<'a> Sparse<'a> {
         stats
     }
 
-    /// Rays for the finite points of `points`, in order.
-    pub(crate) fn rays(points: &StridedPoints<'_>, mut ray: impl FnMut(f32, f32, f32)) {
-        for p in points.iter().filter(|p| p.is_finite()) {
-            ray(p.x, p.y, p.z);
-        }
-    }
-
     #[inline(always)]
     fn add(&mut self, i: usize, h: f32, intensity: f32) {
         let Some(count) = self.counts.get_mut(i) else {
@@ -396,6 +398,17 @@ impl<'a> Sparse<'a> {
                     *s /= c as f32;
                 }
             }
+        }
+    }
+
+    /// Lends the per-cell counts to `f` as space for exact mode's rays in azimuth order
+    /// ([`crate::order`]), before [`Sparse::compute`]: they are zero then, but for the previous
+    /// scan's touched cells, which its reset empties. `f` returns how many leading values it
+    /// wrote; they are zeroed again.
+    pub(crate) fn with_ray_space(&mut self, f: impl FnOnce(&mut [u32; CELLS]) -> usize) {
+        let written = f(self.counts);
+        if let Some(c) = self.counts.get_mut(..written.min(CELLS)) {
+            c.fill(0);
         }
     }
 

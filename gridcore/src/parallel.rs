@@ -30,6 +30,7 @@ use crate::exact::trace;
 use crate::geometry::CELLS;
 use crate::layers::ScanStats;
 use crate::mapper::{GridMapper, Scan, Sparse};
+use crate::order::{self, Word};
 use crate::points::StridedPoints;
 use crate::polar::{
     add_scan, remap_cells, Parts, PolarConfig, PolarGrid, PolarLut, Tables, BLOCK_CELLS,
@@ -82,14 +83,15 @@ impl Parallel for Sequential {
 }
 
 /// Length in `f32` of the `extra` storage for a scan in `parts` parts in `mode` (`polar`: the
-/// polar configuration, checked): in exact mode one pair of dense planes per part beyond the
-/// first; 0 in polar mode (its rays go into the polar grid's one plane) and for `parts <= 1`.
+/// polar configuration, checked): in exact mode three planes per part beyond the first (its
+/// dense planes and space to sort its points by azimuth); 0 in polar mode (its rays go into
+/// the polar grid's one plane) and for `parts <= 1`.
 pub fn parallel_extra_len(mode: Mode, parts: usize, polar: PolarConfig) -> Result<usize, Error> {
     if parts > MAX_PARTS {
         return Err(Error::InvalidConfig);
     }
     let per_part = match mode {
-        Mode::Exact => 2 * CELLS,
+        Mode::Exact => EXTRA_PER_PART,
         Mode::Polar => {
             polar.check()?;
             0
@@ -97,6 +99,10 @@ pub fn parallel_extra_len(mode: Mode, parts: usize, polar: PolarConfig) -> Resul
     };
     Ok(parts.saturating_sub(1) * per_part)
 }
+
+/// The `extra` storage of an exact-mode part beyond the first: its observability and min
+/// observed height planes and its space for [`order`].
+const EXTRA_PER_PART: usize = 3 * CELLS;
 
 /// Values of a polar bin plane.
 fn plane_len(cfg: &PolarConfig) -> usize {
@@ -130,12 +136,13 @@ enum ScanTask<'a, E = [u32; 0]> {
         stats: ScanStats,
     },
     /// The rays of the chunks of `points` that [`exact_share`] gives this part, into its
-    /// planes, which it fills whole; then, when it holds them, the sparse layers of all points
-    /// (in this order, as [`GridMapper::compute_exact`]).
+    /// planes, which it fills whole, the points sorted by azimuth in `space`; then, when it
+    /// holds them, the sparse layers of all points (in this order, as
+    /// [`GridMapper::compute_exact`]).
     ExactRays {
         points: StridedPoints<'a>,
         runs: Range<usize>,
-        sparse: Option<(Sparse<'a>, ScanStats)>,
+        space: RaySpace<'a>,
         obs: &'a mut [f32],
         minh: &'a mut [f32],
         offset: f64,
@@ -166,19 +173,28 @@ impl<E: AsRef<[u32]> + Sync> Task for ScanTask<'_, E> {
             ScanTask::ExactRays {
                 points,
                 runs,
-                sparse,
+                space,
                 obs,
                 minh,
                 offset,
             } => {
                 let points = *points;
                 let chunks = points.len().div_ceil(RUN_CHUNK);
+                let runs = runs.clone();
                 let views = (0..chunks)
-                    .filter(|c| runs.contains(&(c % RUNS)))
+                    .filter(move |c| runs.contains(&(c % RUNS)))
                     .map(|c| points.range(c * RUN_CHUNK, (c + 1) * RUN_CHUNK));
-                exact_rays_in_passes(views, obs, minh, *offset, POINTS_PER_PASS);
-                if let Some((sparse, stats)) = sparse {
-                    *stats = sparse.compute(&points);
+                let offset = *offset;
+                match space {
+                    RaySpace::Sparse(sparse, stats) => {
+                        sparse.with_ray_space(|s| {
+                            exact_rays_in_passes(views, obs, minh, offset, POINTS_PER_PASS, s)
+                        });
+                        *stats = sparse.compute(&points);
+                    }
+                    RaySpace::Plane(plane) => {
+                        exact_rays_in_passes(views, obs, minh, offset, POINTS_PER_PASS, plane);
+                    }
                 }
             }
             ScanTask::PolarRays {
@@ -198,6 +214,14 @@ impl<E: AsRef<[u32]> + Sync> Task for ScanTask<'_, E> {
             ScanTask::Done => {}
         }
     }
+}
+
+/// Where an exact-mode part sorts its points by azimuth (see [`order`]).
+enum RaySpace<'a> {
+    /// In the sparse layers' counts, which the part then computes (with their statistics).
+    Sparse(Sparse<'a>, ScanStats),
+    /// In a plane of the `extra` storage.
+    Plane(&'a mut [f32; CELLS]),
 }
 
 /// Exact mode deals the points out to its parts by chunks of `RUN_CHUNK` consecutive points:
@@ -247,39 +271,48 @@ fn saturated(count: u32) -> u32 {
 const POINTS_PER_PASS: usize = 1 << 31;
 
 /// The rays of the finite points of `points` into the exact dense planes `obs` and `minh`,
-/// whatever they held: as [`GridMapper::compute_exact`] computes them.
+/// whatever they held: as [`GridMapper::compute_exact`] computes them. `space` takes the
+/// points sorted by azimuth; returns how many of its leading values were written.
 pub(crate) fn exact_rays(
     points: &StridedPoints<'_>,
     obs: &mut [f32],
     minh: &mut [f32],
     offset: f64,
-) {
+    space: &mut [u32; CELLS],
+) -> usize {
     exact_rays_in_passes(
         core::iter::once(*points),
         obs,
         minh,
         offset,
         POINTS_PER_PASS,
-    );
+        space,
+    )
 }
 
 /// [`exact_rays`] for the points of all `views`, at most `per_pass` points (at least one)
-/// between two saturations of the counts.
+/// between two saturations of the counts; returns how many leading values of `space` it
+/// wrote.
+///
+/// The rays go in blocks of at most [`order::capacity`]`(CELLS)` points (165,801), each sorted
+/// by azimuth into `space` first ([`order`]): the views' points in order, as many whole views
+/// (or pieces of one) as fit.
 ///
 /// While the rays are added, the observability plane holds each cell's count as the bits of a
 /// `u32` (an integer increment is one instruction, against a load, an addition and a store);
 /// the last pass over the planes turns the counts into floats.
-fn exact_rays_in_passes<'p>(
-    views: impl Iterator<Item = StridedPoints<'p>>,
+fn exact_rays_in_passes<'p, W: Word>(
+    views: impl Iterator<Item = StridedPoints<'p>> + Clone,
     obs: &mut [f32],
     minh: &mut [f32],
     offset: f64,
     per_pass: usize,
-) {
+    space: &mut [W; CELLS],
+) -> usize {
     // One length for both, so that one bounds check per cell covers both.
     let n = obs.len().min(minh.len());
     let (Some(obs), Some(minh)) = (obs.get_mut(..n), minh.get_mut(..n)) else {
-        return;
+        return 0;
     };
     // The minimum starts at +inf rather than NaN, so that it takes a plain comparison (no
     // height is NaN: finite points and offset); a cell that no ray passed gets its NaN at the
@@ -287,29 +320,39 @@ fn exact_rays_in_passes<'p>(
     obs.fill(0.0);
     minh.fill(f32::INFINITY);
     let per_pass = per_pass.max(1);
-    // Points whose rays were added since the counts were last saturated (below `per_pass`
-    // before each pass).
+    // At least 1: CELLS is far above SECTORS.
+    let block = order::capacity(CELLS).min(per_pass);
+    // The views in pieces of at most a block.
+    let mut pieces = views.flat_map(move |v| {
+        (0..v.len().div_ceil(block)).map(move |k| v.range(k * block, (k + 1) * block))
+    });
+    // Points whose rays were added since the counts were last saturated (at most `per_pass`).
     let mut since = 0usize;
-    for view in views {
-        let mut start = 0;
-        while start < view.len() {
-            if since >= per_pass {
-                for o in obs.iter_mut() {
-                    *o = f32::from_bits(saturated(o.to_bits()));
-                }
-                since = 0;
+    let mut written = 0usize;
+    loop {
+        // The next block: as many pieces as fit (at least one, each non-empty).
+        let (mut len, mut k) = (0usize, 0usize);
+        for p in pieces.clone() {
+            if len + p.len() > block {
+                break;
             }
-            let end = start.saturating_add(per_pass - since).min(view.len());
-            since += end - start;
-            let view = view.range(start, end);
-            // Heights relative to the sensor (offset 0, the default) skip the addition.
-            if offset == 0.0 {
-                Sparse::rays(&view, |x, y, z| ray::<true>(x, y, z, obs, minh, offset));
-            } else {
-                Sparse::rays(&view, |x, y, z| ray::<false>(x, y, z, obs, minh, offset));
-            }
-            start = end;
+            len += p.len();
+            k += 1;
         }
+        if k == 0 {
+            break;
+        }
+        if since + len > per_pass {
+            for o in obs.iter_mut() {
+                *o = f32::from_bits(saturated(o.to_bits()));
+            }
+            since = 0;
+        }
+        since += len;
+        let sorted = order::by_azimuth(pieces.clone().take(k), space);
+        written = written.max(order::SECTORS + sorted.len());
+        cast(sorted.as_chunks::<3>().0, obs, minh, offset);
+        pieces.nth(k - 1);
     }
     for (m, o) in minh.iter_mut().zip(obs.iter_mut()) {
         let count = o.to_bits();
@@ -317,6 +360,32 @@ fn exact_rays_in_passes<'p>(
         *o = saturated(count) as f32;
         if count == 0 {
             *m = f32::NAN;
+        }
+    }
+    written
+}
+
+/// Adds the rays to the points of `rays` (x, y, z, as bits) to the planes. Not inlined:
+/// inlined where the planes' length is a constant (the mapper's split storage), the walk
+/// compiled to as many instructions, with other registers and addressing, and took about 7 %
+/// longer in the native build on a Zen 2 VM (46.7 against 43.5 ms for the shared KITTI scan,
+/// eleven interleaved rounds).
+#[inline(never)]
+fn cast<W: Word>(rays: &[[W; 3]], obs: &mut [f32], minh: &mut [f32], offset: f64) {
+    // One length for both, so that one bounds check per cell covers both.
+    let n = obs.len().min(minh.len());
+    let (Some(obs), Some(minh)) = (obs.get_mut(..n), minh.get_mut(..n)) else {
+        return;
+    };
+    let xyz = |r: &[W; 3]| r.map(|v| f32::from_bits(v.to_u32()));
+    // Heights relative to the sensor (offset 0, the default) skip the addition.
+    if offset == 0.0 {
+        for [x, y, z] in rays.iter().map(xyz) {
+            ray::<true>(x, y, z, obs, minh, offset);
+        }
+    } else {
+        for [x, y, z] in rays.iter().map(xyz) {
+            ray::<false>(x, y, z, obs, minh, offset);
         }
     }
 }
@@ -517,7 +586,7 @@ where
     /// Computes all five layers of `points` with exact ray casting, as
     /// [`GridMapper::compute_exact`] does and with the same bits, in `parts` parts (1 to
     /// [`MAX_PARTS`]) run by `parallel`. `extra` holds at least
-    /// [`parallel_extra_len`]`(Mode::Exact, parts, _)` values (4 MB per part beyond the first).
+    /// [`parallel_extra_len`]`(Mode::Exact, parts, _)` values (6 MB per part beyond the first).
     pub fn compute_exact_parallel<P: Parallel>(
         &mut self,
         points: &StridedPoints<'_>,
@@ -533,22 +602,25 @@ where
             extra,
             offset,
         } = self.setup(extra, parts, need)?;
-        let mut extras = extra.chunks_exact_mut(2 * CELLS);
+        let mut extras = extra.chunks_exact_mut(EXTRA_PER_PART);
         let mut tasks: [ScanTask<'_>; MAX_PARTS] = core::array::from_fn(|_| ScanTask::Done);
         let mut first = Some((obs, minh, sparse));
         for (k, task) in tasks.iter_mut().enumerate().take(parts) {
-            let (o, m, sparse) = match first.take() {
-                Some((o, m, sparse)) => (o, m, Some((sparse, ScanStats::default()))),
+            let (o, m, space) = match first.take() {
+                Some((o, m, sparse)) => (o, m, RaySpace::Sparse(sparse, ScanStats::default())),
                 None => {
+                    // Always: `extra` holds `parts - 1` whole chunks, each three planes.
                     let Some(e) = extras.next() else { break };
-                    let (o, m) = e.split_at_mut(CELLS);
-                    (o, m, None)
+                    let (o, rest) = e.split_at_mut(CELLS);
+                    let (m, space) = rest.split_at_mut(CELLS);
+                    let Ok(space) = space.try_into() else { break };
+                    (o, m, RaySpace::Plane(space))
                 }
             };
             *task = ScanTask::ExactRays {
                 points: *points,
                 runs: exact_share(k, parts),
-                sparse,
+                space,
                 obs: o,
                 minh: m,
                 offset,
@@ -559,7 +631,7 @@ where
         let Some(ScanTask::ExactRays {
             obs,
             minh,
-            sparse: Some((sparse, stats)),
+            space: RaySpace::Sparse(sparse, stats),
             ..
         }) = it.next()
         else {
@@ -792,6 +864,61 @@ mod tests {
         }
     }
 
+    /// Asserts that `obs` and `minh` hold the bits of the rays of `points` (offset 0.25) added
+    /// one by one in the scan's order, with no sort and no blocks.
+    fn assert_same_as_in_order(points: &StridedPoints<'_>, obs: &[f32], minh: &[f32]) {
+        let mut counts = vec![0.0f32; CELLS];
+        let mut m = vec![f32::INFINITY; CELLS];
+        for p in points.iter().filter(|p| p.is_finite()) {
+            ray::<false>(p.x, p.y, p.z, &mut counts, &mut m, 0.25);
+        }
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        for (c, h) in counts.iter_mut().zip(m.iter_mut()) {
+            if c.to_bits() == 0 {
+                *h = f32::NAN;
+            }
+            *c = c.to_bits() as f32;
+        }
+        assert_eq!(
+            bits(obs),
+            bits(&counts),
+            "observability against the rays in order"
+        );
+        assert_eq!(
+            bits(minh),
+            bits(&m),
+            "min observed height against the rays in order"
+        );
+    }
+
+    #[test]
+    fn a_scan_of_several_blocks_gives_the_planes_of_its_rays_in_order() {
+        // 400,000 points, most in the sensor's cell (their rays cross none, so the test stays
+        // quick), every 997th a ray of some length and direction: three blocks of the sort.
+        let block = order::capacity(CELLS);
+        let n = 400_000;
+        assert!(n > 2 * block);
+        let mut bytes = Vec::new();
+        for k in 0..n {
+            let (x, y, z) = if k % 997 == 0 {
+                let a = k as f32 * 0.0137;
+                let r = 5.0 + (k % 7) as f32 * 6.0;
+                (r * libm::cosf(a), r * libm::sinf(a), -1.0 + (k % 3) as f32)
+            } else {
+                (0.01, -0.02, 0.5)
+            };
+            for v in [x, y, z, 0.5] {
+                bytes.extend_from_slice(&v.to_ne_bytes());
+            }
+        }
+        let points = StridedPoints::from_kitti_bytes(&bytes).unwrap();
+        let (mut obs, mut minh) = (vec![7.0f32; CELLS], vec![-3.0f32; CELLS]);
+        let mut space: Box<[u32; CELLS]> = vec![9; CELLS].try_into().unwrap();
+        let written = exact_rays(&points, &mut obs, &mut minh, 0.25, &mut space);
+        assert_eq!(written, order::SECTORS + 3 * block);
+        assert_same_as_in_order(&points, &obs, &minh);
+    }
+
     #[test]
     fn views_and_passes_of_any_length_give_the_same_planes() {
         // Rays in every direction, some points outside the grid, some not finite, several
@@ -818,28 +945,42 @@ mod tests {
         }
         let points = StridedPoints::from_kitti_bytes(&bytes).unwrap();
         assert_eq!(points.len(), n);
-        // The scan whole, or in views of `view` points (the last one shorter).
-        let planes = |view: usize, per_pass: usize| {
+        // The scan whole, or in views of `view` points (the last one shorter), the sort's
+        // space left dirty (u32 or f32 words).
+        let planes = |view: usize, per_pass: usize, float_space: bool| {
             let (mut obs, mut minh) = (vec![7.0f32; CELLS], vec![-3.0f32; CELLS]);
             let views = (0..n.div_ceil(view)).map(|v| points.range(v * view, (v + 1) * view));
-            exact_rays_in_passes(views, &mut obs, &mut minh, 0.25, per_pass);
+            let written = if float_space {
+                let mut space: Box<[f32; CELLS]> = vec![f32::NAN; CELLS].try_into().unwrap();
+                exact_rays_in_passes(views, &mut obs, &mut minh, 0.25, per_pass, &mut space)
+            } else {
+                let mut space: Box<[u32; CELLS]> = vec![9; CELLS].try_into().unwrap();
+                exact_rays_in_passes(views, &mut obs, &mut minh, 0.25, per_pass, &mut space)
+            };
+            // The sectors' counts and three words per ray of the longest block (here the
+            // first: the first thirty points are finite).
+            let finite = points.range(0, per_pass.max(1)).iter();
+            let rays = finite.filter(|p| p.is_finite()).count();
+            assert_eq!(written, order::SECTORS + 3 * rays, "{view} {per_pass}");
             (obs, minh)
         };
-        let (obs, minh) = planes(n, POINTS_PER_PASS);
+        let (obs, minh) = planes(n, POINTS_PER_PASS, false);
         let sensor = crate::geometry::SENSOR_CELL.linear();
         assert_eq!(obs[sensor], crossing as f32);
         assert!(obs.iter().all(|&o| o == libm::floorf(o) && o >= 0.0));
-        for (view, per_pass) in [
-            (n, 0),
-            (n, 1),
-            (n, 2),
-            (n, 7),
-            (n, 250),
-            (9, 7),
-            (9, 4),
-            (1, 3),
+        assert_same_as_in_order(&points, &obs, &minh);
+        for (view, per_pass, float_space) in [
+            (n, 0, false),
+            (n, 1, false),
+            (n, 2, true),
+            (n, 7, false),
+            (n, 250, true),
+            (9, 7, false),
+            (9, 4, false),
+            (1, 3, true),
+            (7, POINTS_PER_PASS, true),
         ] {
-            let (o, m) = planes(view, per_pass);
+            let (o, m) = planes(view, per_pass, float_space);
             let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
             let what = format!("views of {view}, {per_pass} per pass");
             assert_eq!(bits(&o), bits(&obs), "observability, {what}");

@@ -174,7 +174,7 @@ struct MapperState {
     mapper: GridMapper<Box<[f32]>, Box<[u32]>>,
     polar: Option<Polar>,
     last: gridcore_stats,
-    /// Dense planes of the parts beyond the first of `gridcore_mapper_compute_parallel`.
+    /// Storage of the parts beyond the first of `gridcore_mapper_compute_parallel`.
     extra: Vec<f32>,
 }
 
@@ -588,7 +588,8 @@ unsafe fn record(
 /// As `gridcore_mapper_compute`, with the scan split into `threads` parts (1 to 16) computed
 /// on as many threads (the calling one and `threads - 1` started for the call): the same
 /// layers, bit for bit. In exact mode the first call with a thread count allocates the parts'
-/// planes (4 MB per part beyond the first), kept for later calls; polar mode needs none.
+/// storage (6 MB per part beyond the first: two planes and space to sort its points), kept
+/// for later calls; polar mode needs none.
 /// `threads = 1` is `gridcore_mapper_compute`.
 ///
 /// # Safety

@@ -276,7 +276,7 @@ proptest! {
         shrink_lut in len_near(DEFAULT_LUT_LEN),
         pts in prop::collection::vec(prop::array::uniform4(any_f32()), 0..20),
         parts in prop_oneof![0usize..4, Just(gridcore::MAX_PARTS + 1), any_usize()],
-        extra_len in prop_oneof![0usize..8, 2 * CELLS - 1..2 * CELLS + 1],
+        extra_len in prop_oneof![0usize..8, 3 * CELLS - 1..3 * CELLS + 1],
     ) {
         let bytes: Vec<u8> = pts.iter().flatten().flat_map(|v| v.to_ne_bytes()).collect();
         let points = StridedPoints::from_kitti_bytes(&bytes).unwrap();
