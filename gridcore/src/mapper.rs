@@ -460,4 +460,87 @@ mod tests {
             }
         }
     }
+
+    /// KITTI records of one point at the centre of each cell of `rows` (all columns), the
+    /// cells' centres taken from the grid's definition: x from column 0's left edge at
+    /// -50.05 m, y from row 0's top edge at 25.05 m, 0.1 m cells. `doubles`: the first cells
+    /// of each row get a second point.
+    fn rows_of_points(rows: core::ops::Range<usize>, doubles: usize) -> Vec<u8> {
+        let mut bytes = Vec::new();
+        for row in rows {
+            for col in 0..crate::geometry::COLS {
+                let (x, y) = (
+                    -50.05 + (col as f64 + 0.5) * 0.1,
+                    25.05 - (row as f64 + 0.5) * 0.1,
+                );
+                for k in 0..1 + usize::from(col < doubles) {
+                    let p = [x as f32, y as f32, -1.0 + 0.25 * k as f32, (row + k) as f32];
+                    for v in p {
+                        bytes.extend_from_slice(&v.to_ne_bytes());
+                    }
+                }
+            }
+        }
+        bytes
+    }
+
+    /// The sparse layers of a scan after others, on reused storage, equal those of the scan
+    /// alone on fresh storage, bit for bit: scans of many cells after few and the other way
+    /// round, an empty one, and after exact mode's rays borrowed the counts (every other scan
+    /// here: its first rows, where `few` and `big` have cells and `wide` has none).
+    #[test]
+    fn reused_sparse_layers_equal_fresh_ones_whatever_the_scans_before() {
+        let cols = crate::geometry::COLS;
+        let big = rows_of_points(0..320, 3);
+        let wide = rows_of_points(200..400, 0);
+        let few = rows_of_points(0..1, 5);
+        let none = Vec::new();
+        let scans: [(&[u8], usize); 9] = [
+            (&big, 320 * cols),
+            (&wide, 200 * cols),
+            (&few, cols),
+            (&big, 320 * cols),
+            (&few, cols),
+            (&wide, 200 * cols),
+            (&few, cols),
+            (&big, 320 * cols),
+            (&none, 0),
+        ];
+        let fresh = || {
+            (
+                vec![f32::NAN; 3 * CELLS],
+                vec![0u32; CELLS],
+                vec![0u32; CELLS],
+            )
+        };
+        let (mut planes, mut counts, mut list) = fresh();
+        let mut previous = 0;
+        for (k, &(bytes, cells)) in scans.iter().enumerate() {
+            let points = StridedPoints::from_kitti_bytes(bytes).unwrap();
+            let counts_arr: &mut [u32; CELLS] = (&mut counts[..]).try_into().unwrap();
+            let mut sparse = Sparse::new(&mut planes, counts_arr, &mut list, previous, 0.0);
+            if k % 2 == 1 {
+                sparse.with_ray_space(|space| {
+                    space[..3 * cols].fill(0x7fc0_0001);
+                    3 * cols
+                });
+            }
+            let stats = sparse.compute(&points);
+            previous = sparse.touched();
+            assert_eq!(previous, cells, "scan {k}: cells touched");
+            let (mut p2, mut c2, mut l2) = fresh();
+            let c2_arr: &mut [u32; CELLS] = (&mut c2[..]).try_into().unwrap();
+            let mut alone = Sparse::new(&mut p2, c2_arr, &mut l2, 0, 0.0);
+            assert_eq!(alone.compute(&points), stats, "scan {k}");
+            let differ = planes
+                .iter()
+                .zip(&p2)
+                .filter(|(a, b)| a.to_bits() != b.to_bits())
+                .count();
+            assert_eq!(
+                differ, 0,
+                "scan {k}: values that differ from the scan alone"
+            );
+        }
+    }
 }

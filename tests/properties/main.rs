@@ -165,16 +165,23 @@ proptest! {
     }
 
     #[test]
-    fn a_reused_mapper_equals_a_fresh_one(first in point_set(), second in point_set(), polar in any::<bool>()) {
+    fn a_reused_mapper_equals_a_fresh_one(
+        scans in prop::collection::vec(point_set(), 2..5),
+        polar in any::<bool>(),
+    ) {
+        // Several scans: each empties the cells of the scan before (which the mapper keeps
+        // in a list), and in exact mode the rays borrow the counts first.
         let mode = if polar { gridcore::Mode::Polar } else { gridcore::Mode::Exact };
-        let (b1, b2) = (kitti_bytes(&first), kitti_bytes(&second));
         let mut reused = mapper(mode, 0.0);
-        reused.compute(&StridedPoints::from_kitti_bytes(&b1).unwrap()).unwrap();
-        reused.compute(&StridedPoints::from_kitti_bytes(&b2).unwrap()).unwrap();
-        let mut fresh = mapper(mode, 0.0);
-        fresh.compute(&StridedPoints::from_kitti_bytes(&b2).unwrap()).unwrap();
-        let (a, b) = (reused.layers().as_slice(), fresh.layers().as_slice());
-        prop_assert!(a.iter().zip(b).all(|(x, y)| bits(*x) == bits(*y)));
+        for (k, scan) in scans.iter().enumerate() {
+            let bytes = kitti_bytes(scan);
+            let points = StridedPoints::from_kitti_bytes(&bytes).unwrap();
+            reused.compute(&points).unwrap();
+            let mut fresh = mapper(mode, 0.0);
+            fresh.compute(&points).unwrap();
+            let (a, b) = (reused.layers().as_slice(), fresh.layers().as_slice());
+            prop_assert!(a.iter().zip(b).all(|(x, y)| bits(*x) == bits(*y)), "scan {}", k);
+        }
     }
 
     #[test]
