@@ -225,11 +225,16 @@ enum Cmd {
 enum BenchCmd {
     /// Time the layer computation of one scan: warm mapper, file already read; one thread, or
     /// the scan split into --threads parts on as many threads (the same layers, bit for bit).
+    /// Several scans are computed in turn, as a sequence comes in, each timed on its own: a
+    /// mapper empties the cells that the previous scan touched and the new one does not, which
+    /// one scan computed again and again never needs.
     ///
     /// Prints as its last line: layers mode=<mode> points=<n> median_ms=<x> min_ms=<y> max_ms=<z>
+    /// (with several scans: n is their mean number of points, the times those of single scans)
     Layers {
-        /// The scan (.bin).
-        scan: PathBuf,
+        /// The scan (.bin), or several, computed in turn.
+        #[arg(required = true, num_args = 1..)]
+        scans: Vec<PathBuf>,
         #[command(flatten)]
         map: MapArgs,
         /// Timed repetitions (after one warm-up).
@@ -448,12 +453,12 @@ fn run(cli: Cli) -> Result<()> {
         Cmd::Bench {
             what:
                 BenchCmd::Layers {
-                    scan,
+                    scans,
                     map,
                     reps,
                     threads,
                 },
-        } => bench_layers(&scan, &map, reps, threads as usize),
+        } => bench_layers(&scans, &map, reps, threads as usize),
         Cmd::Bench {
             what: BenchCmd::Floor { scan, reps },
         } => bench_floor(&scan, reps),
@@ -685,27 +690,38 @@ fn layers(scan: &Path, out: &Path, png: Option<&Path>, map: &MapArgs) -> Result<
 }
 
 /// `semgrid bench layers`: the last line is the figure.
-fn bench_layers(scan: &Path, map: &MapArgs, reps: usize, threads: usize) -> Result<()> {
-    let bytes = semgrid::io::read_scan_bytes(scan)?;
-    let points = kitti_points(&bytes, scan)?;
+fn bench_layers(scans: &[PathBuf], map: &MapArgs, reps: usize, threads: usize) -> Result<()> {
+    let bytes = scans
+        .iter()
+        .map(|scan| semgrid::io::read_scan_bytes(scan))
+        .collect::<Result<Vec<_>>>()?;
+    let scans = bytes
+        .iter()
+        .zip(scans)
+        .map(|(bytes, scan)| kitti_points(bytes, scan))
+        .collect::<Result<Vec<_>>>()?;
     let mode: Mode = map.mode.into();
     let mut mapper = Mapper::new(mode, map.config()?)?;
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()?;
-    let compute = |m: &mut Mapper| {
+    let compute = |m: &mut Mapper, points: &StridedPoints<'_>| {
         if threads == 1 {
-            m.compute(&points)
+            m.compute(points)
         } else {
-            pool.install(|| m.compute_parallel(&points, threads))
+            pool.install(|| m.compute_parallel(points, threads))
         }
     };
-    compute(&mut mapper)?;
-    let mut ms = Vec::with_capacity(reps.max(1));
+    for points in &scans {
+        compute(&mut mapper, points)?;
+    }
+    let mut ms = Vec::with_capacity(reps.max(1) * scans.len());
     for _ in 0..reps.max(1) {
-        let (r, t) = time_ms(|| std::hint::black_box(compute(&mut mapper)));
-        r?;
-        ms.push(t);
+        for points in &scans {
+            let (r, t) = time_ms(|| std::hint::black_box(compute(&mut mapper, points)));
+            r?;
+            ms.push(t);
+        }
     }
     println!(
         "threads: {threads} ({})",
@@ -728,10 +744,14 @@ fn bench_layers(scan: &Path, map: &MapArgs, reps: usize, threads: usize) -> Resu
         f.polar_grid,
         f.lut
     );
+    let total: usize = scans.iter().map(|p| p.len()).sum();
+    if scans.len() > 1 {
+        println!("scans: {} in turn, {total} points", scans.len());
+    }
     println!(
         "layers mode={} points={} median_ms={median:.3} min_ms={min:.3} max_ms={max:.3}",
         mode.name(),
-        points.len(),
+        (total + scans.len() / 2) / scans.len(),
     );
     Ok(())
 }

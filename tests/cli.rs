@@ -265,7 +265,7 @@ fn bad_input_gives_a_one_line_error_naming_the_file() {
 #[test]
 fn bench_prints_its_figure_last() {
     let t = tempfile::tempdir().unwrap();
-    let seq = simulate(&t.path().join("sim"), 1, 4);
+    let seq = simulate(&t.path().join("sim"), 3, 4);
     let scan = seq.join("velodyne/000000.bin");
     // The three timing figures of a last line, all positive.
     let figures = |last: &str, words: &[&str]| {
@@ -304,6 +304,26 @@ fn bench_prints_its_figure_last() {
             figures(last, &words[3..]);
         }
     }
+    // Several scans in turn: the sum and the mean of their points (16 bytes per record).
+    let scans: Vec<_> = (0..3)
+        .map(|k| seq.join(format!("velodyne/{k:06}.bin")))
+        .collect();
+    let counts: Vec<u64> = scans
+        .iter()
+        .map(|p| std::fs::metadata(p).unwrap().len() / 16)
+        .collect();
+    let total: u64 = counts.iter().sum();
+    let mut args = vec!["bench", "layers", "--reps", "2", "--threads", "2"];
+    args.extend(scans.iter().map(|p| s(p)));
+    let out = ok(&args);
+    assert!(
+        out.contains(&format!("scans: 3 in turn, {total} points")),
+        "{out}"
+    );
+    let last = out.trim().lines().last().unwrap();
+    let words: Vec<&str> = last.split(' ').collect();
+    assert_eq!(words[2], format!("points={}", (total + 1) / 3), "{last}");
+    figures(last, &words[3..]);
     // Out of 1-16: refused by the argument parser, naming the range.
     let o = semgrid(&["bench", "layers", s(&scan), "--threads", "17"]);
     let err = String::from_utf8_lossy(&o.stderr);
