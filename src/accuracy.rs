@@ -10,9 +10,9 @@ pub struct PolarError {
     pub observability_l1: f64,
     /// Share of all cells where `observability > 0` agrees.
     pub mask_agreement: f64,
-    /// Median |polar - exact| min observed height over cells observed by both [m].
+    /// Median |polar - exact| min observed height over cells observed by both \[m\].
     pub min_height_p50: f64,
-    /// 99th percentile of the same [m].
+    /// 99th percentile of the same \[m\].
     pub min_height_p99: f64,
     /// Share of the cells observed by both whose min observed heights are within 2 cm.
     pub min_height_within_2cm: f64,

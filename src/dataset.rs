@@ -33,9 +33,9 @@ pub struct DatasetOptions {
     pub dense: bool,
     /// Layer computation mode.
     pub mode: Mode,
-    /// Height offset [m] of the layers.
+    /// Height offset \[m\] of the layers.
     pub height_offset: f32,
-    /// Maximum range r [m]: dense ground truth aggregates scans within 2 r.
+    /// Maximum range r \[m\]: dense ground truth aggregates scans within 2 r.
     pub max_range: f64,
     /// SemanticKITTI YAML config whose `learning_map` replaces the default label map.
     pub label_config: Option<PathBuf>,
@@ -56,11 +56,11 @@ pub struct Settings {
     pub tool: String,
     /// `exact` or `polar`.
     pub mode: String,
-    /// Height offset of the layers [m].
+    /// Height offset of the layers \[m\].
     pub height_offset_m: f32,
     /// Whether dense ground truth is written.
     pub dense: bool,
-    /// Maximum range r [m].
+    /// Maximum range r \[m\].
     pub max_range_m: f64,
     /// `default` or the path of the YAML label config.
     pub label_map: String,

@@ -69,7 +69,7 @@ pub struct DenseStats {
 pub struct GtBuilder {
     counts: ClassCounts<Box<[u16]>>,
     map: LabelMap,
-    /// Maximum range `r` [m]: scans within `2 r` are aggregated.
+    /// Maximum range `r` \[m\]: scans within `2 r` are aggregated.
     pub max_range: f64,
 }
 

@@ -66,7 +66,7 @@ impl Default for SimConfig {
     }
 }
 
-/// The street's cross-section and what is along it, drawn from the seed. Widths [m].
+/// The street's cross-section and what is along it, drawn from the seed. Widths \[m\].
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Layout {
     /// Half the road's width (the road spans |y| < this).
@@ -345,7 +345,7 @@ impl Object {
 struct Ground {
     /// SemanticKITTI raw label.
     label: u16,
-    /// Surface height [m] above the road.
+    /// Surface height \[m\] above the road.
     height: f64,
     /// Remission.
     intensity: f64,
@@ -723,7 +723,7 @@ impl Scene {
     }
 }
 
-/// Ego pose at scan `k` on a lane at `lane_y`: world position of the sensor and yaw [rad].
+/// Ego pose at scan `k` on a lane at `lane_y`: world position of the sensor and yaw \[rad\].
 fn ego_pose(cfg: &SimConfig, lane_y: f64, k: usize) -> ([f64; 3], f64) {
     let t = k as f64 * SCAN_PERIOD_S;
     let x = cfg.ego_speed * t;
@@ -733,7 +733,7 @@ fn ego_pose(cfg: &SimConfig, lane_y: f64, k: usize) -> ([f64; 3], f64) {
     ([x, y, SENSOR_HEIGHT], yaw)
 }
 
-/// Beam elevations [deg] of the HDL-64E model: upper block +2.0 to -8.33, lower -8.83 to -24.9.
+/// Beam elevations \[deg\] of the HDL-64E model: upper block +2.0 to -8.33, lower -8.83 to -24.9.
 fn elevations() -> [f64; BEAMS] {
     let mut e = [0.0; BEAMS];
     for (i, v) in e.iter_mut().enumerate() {

@@ -19,11 +19,11 @@ pub const ROWS: usize = 501;
 pub const COLS: usize = 1001;
 /// Number of cells of one layer, `ROWS * COLS`.
 pub const CELLS: usize = ROWS * COLS;
-/// Edge length of a square cell [m].
+/// Edge length of a square cell \[m\].
 pub const CELL_SIZE_M: f64 = 0.1;
-/// x of the left edge of column 0 [m]; the grid covers `x` in `[-50.05, 50.05)`.
+/// x of the left edge of column 0 \[m\]; the grid covers `x` in `[-50.05, 50.05)`.
 pub const X_MIN_M: f64 = -50.05;
-/// y of the top edge of row 0 [m]; the grid covers `y` in `(-25.05, 25.05]`.
+/// y of the top edge of row 0 \[m\]; the grid covers `y` in `(-25.05, 25.05]`.
 pub const Y_MAX_M: f64 = 25.05;
 /// The cell that holds the sensor origin.
 pub const SENSOR_CELL: CellIndex = CellIndex { row: 250, col: 500 };
@@ -74,12 +74,12 @@ impl CellIndex {
     }
 }
 
-/// A metric position in the sensor frame (x forward, y left) [m].
+/// A metric position in the sensor frame (x forward, y left) \[m\].
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Position {
-    /// Forward coordinate [m].
+    /// Forward coordinate \[m\].
     pub x: f64,
-    /// Leftward coordinate [m].
+    /// Leftward coordinate \[m\].
     pub y: f64,
 }
 
@@ -114,7 +114,7 @@ pub(crate) fn cell_of_grid_coords(u: f64, v: f64) -> Option<CellIndex> {
     }
 }
 
-/// Returns the cell holding the point `(x, y)` given in f32 sensor coordinates [m], or `None`
+/// Returns the cell holding the point `(x, y)` given in f32 sensor coordinates \[m\], or `None`
 /// when it lies outside the grid or a coordinate is not finite.
 #[inline(always)]
 pub fn cell_of(x: f32, y: f32) -> Option<CellIndex> {

@@ -8,13 +8,13 @@ use crate::geometry::{CellIndex, CELLS};
 pub enum Layer {
     /// Mean remission of the points in the cell; NaN when empty.
     Intensity = 0,
-    /// Lowest z of the points in the cell [m]; NaN when empty.
+    /// Lowest z of the points in the cell \[m\]; NaN when empty.
     MinDetectedHeight = 1,
-    /// Highest z of the points in the cell [m]; NaN when empty.
+    /// Highest z of the points in the cell \[m\]; NaN when empty.
     MaxDetectedHeight = 2,
     /// Number of rays that pass through the cell (transmissions); 0 when none.
     Observability = 3,
-    /// Lowest z at which any ray passes through the cell [m]; NaN when none.
+    /// Lowest z at which any ray passes through the cell \[m\]; NaN when none.
     MinObservedHeight = 4,
 }
 

@@ -42,13 +42,13 @@ impl core::str::FromStr for Mode {
 #[derive(Clone, Copy, Debug, PartialEq, Default)]
 #[non_exhaustive]
 pub struct MapperConfig {
-    /// Added to every stored height [m]: 0 keeps heights in the sensor frame; the sensor's
+    /// Added to every stored height \[m\]: 0 keeps heights in the sensor frame; the sensor's
     /// height above the ground (1.73 m on the KITTI car) makes them heights above the ground.
     pub height_offset_m: f32,
 }
 
 impl MapperConfig {
-    /// Sets the height offset [m].
+    /// Sets the height offset \[m\].
     pub fn with_height_offset(mut self, metres: f32) -> Self {
         self.height_offset_m = metres;
         self

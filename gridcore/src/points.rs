@@ -8,11 +8,11 @@ use crate::Error;
 pub struct PointLayout {
     /// Bytes from one record to the next.
     pub stride: usize,
-    /// Byte offset of x [m].
+    /// Byte offset of x \[m\].
     pub x: usize,
-    /// Byte offset of y [m].
+    /// Byte offset of y \[m\].
     pub y: usize,
-    /// Byte offset of z [m].
+    /// Byte offset of z \[m\].
     pub z: usize,
     /// Byte offset of the intensity (remission).
     pub intensity: usize,
@@ -62,11 +62,11 @@ impl PointLayout {
 /// One point as read from a record, in the sensor frame.
 #[derive(Clone, Copy, Debug, PartialEq, Default)]
 pub struct Point {
-    /// Forward [m].
+    /// Forward \[m\].
     pub x: f32,
-    /// Left [m].
+    /// Left \[m\].
     pub y: f32,
-    /// Up [m].
+    /// Up \[m\].
     pub z: f32,
     /// Remission, sensor units (KITTI: 0 to 1).
     pub intensity: f32,

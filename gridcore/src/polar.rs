@@ -43,7 +43,7 @@ const MAX_SAMPLES_PER_EDGE: usize = 64;
 pub struct PolarConfig {
     /// Number of azimuth bins over a full turn, 16 to 65536.
     pub azimuth_bins: u32,
-    /// Length of a range bin [m], 0.02 to 1.
+    /// Length of a range bin \[m\], 0.02 to 1.
     pub range_bin_m: f32,
 }
 
@@ -198,7 +198,7 @@ fn azimuth_turns(x: f32, y: f32) -> f32 {
     r * (0.5 / core::f32::consts::PI) + 0.5
 }
 
-/// The polar bin `(azimuth, range)` of a point with range `r` [m]; range `range_bins` stands for
+/// The polar bin `(azimuth, range)` of a point with range `r` \[m\]; range `range_bins` stands for
 /// every range past the last bin.
 #[inline(always)]
 fn polar_bin(cfg: &PolarConfig, range_bins: usize, x: f32, y: f32, r: f32) -> (usize, usize) {
@@ -511,7 +511,7 @@ pub struct PolarGrid<B> {
 /// ([`add_scan`]) each bin holds its *ray ends*: rays ending here (first half), steepest
 /// slope z / r among them (second half). The suffix pass that ends it turns them, in place,
 /// into *bin values*: the weight factor (passing rays x azimuth factor x range factor) and the
-/// lowest passing height [m], which [`PolarGrid::remap`] reads (two gathers with one index
+/// lowest passing height \[m\], which [`PolarGrid::remap`] reads (two gathers with one index
 /// where the target has them); the next scan's [`add_scan`] first resets them to empty ray
 /// ends. Where no ray ends or passes, the slope and the height are +inf (the height NaN in
 /// the first range bin, +inf times 0): above every real one, so that plain comparisons take
@@ -665,7 +665,7 @@ impl Tables<'_> {
 /// One scan into a bin plane with the sectors of `tables`: the plane emptied, the rays of the
 /// finite points of `points` added as ray ends, then the suffix pass over every sector, which
 /// turns "rays ending in bin" into the bin's weight factor (passing rays times the bin's factors)
-/// and "steepest ray ending in bin" into the bin's lowest passing height [m], from the far range
+/// and "steepest ray ending in bin" into the bin's lowest passing height \[m\], from the far range
 /// inwards, across a sector's azimuths at once.
 pub(crate) fn add_scan(
     bins: &mut [f32],
@@ -817,8 +817,9 @@ fn round_rays(acc: f32) -> f32 {
 /// `observability.len()` cells) from the bin values `values` (after [`add_scan`])
 /// through `lut` into the two planes' parts.
 ///
-/// Every block is gathered lane by lane over its slots, without a branch: the compiler turns
-/// the lanes into vector gathers where the target has them (AVX2, AVX-512).
+/// Every block is gathered lane by lane over its slots, without a branch: the compiler may turn
+/// the lanes into vector gathers where it judges them faster (for Zen 2, AVX2, it does not and
+/// keeps scalar loads).
 pub(crate) fn remap_cells<E: AsRef<[u32]>>(
     lut: &PolarLut<E>,
     values: &[f32],
@@ -847,7 +848,7 @@ pub(crate) fn remap_cells<E: AsRef<[u32]>>(
         for slot in block {
             for lane in 0..BLOCK_CELLS {
                 let p = slot[lane];
-                // Two gathers where the target has them: the halves share the index.
+                // The halves share the index (two gathers where the compiler uses them).
                 let i = (p & BIN_MASK).min(last) as usize;
                 let (weight, lowest_height) = (weights[i], heights[i]);
                 acc[lane] += (p >> BIN_BITS) as f32 * weight;

@@ -89,7 +89,7 @@ pub fn point_set() -> impl Strategy<Value = Vec<[f32; 4]>> {
     prop::collection::vec(point, 0..MAX_POINTS)
 }
 
-/// A height offset [m]: usually 0, sometimes the KITTI sensor height or an arbitrary value.
+/// A height offset \[m\]: usually 0, sometimes the KITTI sensor height or an arbitrary value.
 pub fn height_offset() -> impl Strategy<Value = f32> {
     prop_oneof![3 => Just(0.0f32), 1 => Just(1.73f32), 1 => -5.0f32..5.0]
 }
