@@ -308,11 +308,10 @@ fn bench_prints_its_figure_last() {
     let scans: Vec<_> = (0..3)
         .map(|k| seq.join(format!("velodyne/{k:06}.bin")))
         .collect();
-    let counts: Vec<u64> = scans
+    let total: u64 = scans
         .iter()
         .map(|p| std::fs::metadata(p).unwrap().len() / 16)
-        .collect();
-    let total: u64 = counts.iter().sum();
+        .sum();
     let mut args = vec!["bench", "layers", "--reps", "2", "--threads", "2"];
     args.extend(scans.iter().map(|p| s(p)));
     let out = ok(&args);
