@@ -1,10 +1,12 @@
-// Helpers shared by the examples: KITTI .bin reading, .npy / PGM writing, status checks.
+// Helpers shared by the examples: KITTI .bin reading, .npy / PGM writing, status checks, the
+// command line.
 #pragma once
 
 #include <gridcore.h>
 
 #include <algorithm>
 #include <chrono>
+#include <cerrno>
 #include <cmath>
 #include <cstdint>
 #include <cstdio>
@@ -83,6 +85,68 @@ inline void write_pgm(const std::string &path, const float *layer, float lo, flo
     f.put(static_cast<char>(px));
   }
 }
+
+// A command line's mistake: the examples print it with their usage line and exit with 2.
+struct UsageError : std::runtime_error {
+  using std::runtime_error::runtime_error;
+};
+
+// The optional arguments of an example's command line (those after its positional ones): the
+// mode word `exact` or `polar`, flags, and options with a whole-number value. Each call takes
+// what it names; `finish` refuses whatever no call took, so that a misspelt mode or option is
+// an error, not a silent default.
+class Args {
+ public:
+  Args(int argc, char **argv, int first) {
+    for (int i = first; i < argc; ++i) args_.emplace_back(argv[i]);
+    taken_.assign(args_.size(), false);
+  }
+
+  // True for `polar`, false for `exact` or neither; both is an error.
+  bool polar() {
+    const bool exact = take("exact"), polar = take("polar");
+    if (exact && polar) throw UsageError("exact and polar both given");
+    return polar;
+  }
+
+  // Whether the flag `name` is there.
+  bool flag(const char *name) { return take(name); }
+
+  // The whole number after `name`, from `lo` to `hi`; `fallback` when `name` is absent.
+  long option(const char *name, long fallback, long lo, long hi) {
+    for (size_t i = 0; i < args_.size(); ++i) {
+      if (taken_[i] || args_[i] != name) continue;
+      const std::string range = "a whole number from " + std::to_string(lo) + " to " + std::to_string(hi);
+      if (i + 1 == args_.size()) throw UsageError(std::string(name) + ": expected " + range + " after it");
+      const std::string &text = args_[i + 1];
+      char *end = nullptr;
+      errno = 0;
+      const long v = std::strtol(text.c_str(), &end, 10);
+      if (text.empty() || *end != '\0' || errno != 0 || v < lo || v > hi)
+        throw UsageError(std::string(name) + ": expected " + range + ", got '" + text + "'");
+      taken_[i] = taken_[i + 1] = true;
+      return v;
+    }
+    return fallback;
+  }
+
+  // Refuses the first argument that no call took.
+  void finish() const {
+    for (size_t i = 0; i < args_.size(); ++i)
+      if (!taken_[i]) throw UsageError("unknown argument '" + args_[i] + "'");
+  }
+
+ private:
+  bool take(const char *word) {
+    bool found = false;
+    for (size_t i = 0; i < args_.size(); ++i)
+      if (!taken_[i] && args_[i] == word) found = taken_[i] = true;
+    return found;
+  }
+
+  std::vector<std::string> args_;
+  std::vector<bool> taken_;
+};
 
 inline const char *const kLayerNames[GRIDCORE_LAYERS] = {"intensity", "min_detected_height", "max_detected_height",
                                                         "observability", "min_observed_height"};

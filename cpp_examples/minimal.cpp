@@ -6,23 +6,21 @@
 // is computed in T parts on T threads (gridcore_mapper_compute_parallel): the same layers.
 #include "common.hpp"
 
-#include <cstring>
 #include <iostream>
 
 int main(int argc, char **argv) {
+  const char *usage = "usage: minimal SCAN.bin OUT_DIR [exact|polar] [--bench N] [--threads T]\n";
   if (argc < 3) {
-    std::cerr << "usage: minimal SCAN.bin OUT_DIR [exact|polar] [--bench N]\n";
+    std::cerr << usage;
     return 2;
   }
   try {
     const std::string scan = argv[1], out = argv[2];
-    const bool polar = argc > 3 && std::strcmp(argv[3], "polar") == 0;
-    int reps = 0;
-    uint32_t threads = 1;
-    for (int i = 3; i + 1 < argc; ++i) {
-      if (std::strcmp(argv[i], "--bench") == 0) reps = std::atoi(argv[i + 1]);
-      if (std::strcmp(argv[i], "--threads") == 0) threads = static_cast<uint32_t>(std::atoi(argv[i + 1]));
-    }
+    example::Args args(argc, argv, 3);
+    const bool polar = args.polar();
+    const int reps = static_cast<int>(args.option("--bench", 0, 1, 1000000));
+    const auto threads = static_cast<uint32_t>(args.option("--threads", 1, 1, 16));
+    args.finish();
     // One scan's layers, on one thread or split over `threads`.
     auto compute = [&](gridcore_mapper *m, const uint8_t *b, size_t n, gridcore_stats *st) {
       return threads > 1 ? gridcore_mapper_compute_parallel(m, b, n, 16, 0, 4, 8, 12, threads, st)
@@ -56,6 +54,9 @@ int main(int argc, char **argv) {
                           [&] { example::check(compute(mapper, bytes, count, nullptr), "compute"); });
     gridcore_mapper_free(mapper);
     return 0;
+  } catch (const example::UsageError &e) {
+    std::cerr << "minimal: " << e.what() << "\n" << usage;
+    return 2;
   } catch (const std::exception &e) {
     std::cerr << "minimal: error: " << e.what() << "\n";
     return 1;

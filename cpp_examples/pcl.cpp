@@ -8,17 +8,19 @@
 #include <pcl/point_cloud.h>
 #include <pcl/point_types.h>
 
-#include <cstring>
 #include <iostream>
 
 int main(int argc, char **argv) {
+  const char *usage = "usage: pcl_example (SCAN.bin | CLOUD.pcd) OUT_DIR [exact|polar]\n";
   if (argc < 3) {
-    std::cerr << "usage: pcl_example (SCAN.bin | CLOUD.pcd) OUT_DIR [exact|polar]\n";
+    std::cerr << usage;
     return 2;
   }
   try {
     const std::string in = argv[1], out = argv[2];
-    const bool polar = argc > 3 && std::strcmp(argv[3], "polar") == 0;
+    example::Args args(argc, argv, 3);
+    const bool polar = args.polar();
+    args.finish();
     pcl::PointCloud<pcl::PointXYZI> cloud;
     if (in.size() > 4 && in.compare(in.size() - 4, 4, ".pcd") == 0) {
       if (pcl::io::loadPCDFile(in, cloud) != 0) throw std::runtime_error(in + ": cannot read the PCD file");
@@ -52,6 +54,9 @@ int main(int argc, char **argv) {
     example::write_npy(out + "/layers.npy", layers, GRIDCORE_LAYERS);
     gridcore_mapper_free(mapper);
     return 0;
+  } catch (const example::UsageError &e) {
+    std::cerr << "pcl_example: " << e.what() << "\n" << usage;
+    return 2;
   } catch (const std::exception &e) {
     std::cerr << "pcl_example: error: " << e.what() << "\n";
     return 1;

@@ -17,7 +17,6 @@
 #include "common.hpp"
 
 #include <algorithm>
-#include <cstring>
 #include <iostream>
 
 namespace {
@@ -112,15 +111,16 @@ void compute(const std::vector<float> &pts, Planes &p) {
 }  // namespace
 
 int main(int argc, char **argv) {
+  const char *usage = "usage: plain_exact SCAN.bin OUT_DIR [--bench N]\n";
   if (argc < 3) {
-    std::cerr << "usage: plain_exact SCAN.bin OUT_DIR [--bench N]\n";
+    std::cerr << usage;
     return 2;
   }
   try {
     const std::string scan = argv[1], out = argv[2];
-    int reps = 0;
-    for (int i = 3; i + 1 < argc; ++i)
-      if (std::strcmp(argv[i], "--bench") == 0) reps = std::atoi(argv[i + 1]);
+    example::Args args(argc, argv, 3);
+    const int reps = static_cast<int>(args.option("--bench", 0, 1, 1000000));
+    args.finish();
     const std::vector<float> pts = example::read_kitti(scan);
     Planes p;
     compute(pts, p);
@@ -131,6 +131,9 @@ int main(int argc, char **argv) {
     example::write_npy(out + "/layers.npy", layers, GRIDCORE_LAYERS);
     example::bench_layers(reps, "plain", pts.size() / 4, [&] { compute(pts, p); });
     return 0;
+  } catch (const example::UsageError &e) {
+    std::cerr << "plain_exact: " << e.what() << "\n" << usage;
+    return 2;
   } catch (const std::exception &e) {
     std::cerr << "plain_exact: error: " << e.what() << "\n";
     return 1;

@@ -6,7 +6,6 @@
 // the provider and the cells per class.
 #include "common.hpp"
 
-#include <cstring>
 #include <iostream>
 
 namespace {
@@ -30,17 +29,17 @@ const char *const kClassNames[12] = {"vehicle",      "person",   "two-wheel", "r
 }  // namespace
 
 int main(int argc, char **argv) {
+  const char *usage = "usage: segment MODEL.onnx SCAN.bin OUT_DIR [exact|polar] [--probabilities]\n";
   if (argc < 4) {
-    std::cerr << "usage: segment MODEL.onnx SCAN.bin OUT_DIR [exact|polar] [--probabilities]\n";
+    std::cerr << usage;
     return 2;
   }
   try {
     const std::string model = argv[1], scan = argv[2], out = argv[3];
-    bool polar = false, probabilities = false;
-    for (int i = 4; i < argc; ++i) {
-      polar = polar || std::strcmp(argv[i], "polar") == 0;
-      probabilities = probabilities || std::strcmp(argv[i], "--probabilities") == 0;
-    }
+    example::Args args(argc, argv, 4);
+    const bool polar = args.polar();
+    const bool probabilities = args.flag("--probabilities");
+    args.finish();
     const std::vector<float> pts = example::read_kitti(scan);
     gridcore_mapper *mapper = nullptr;
     example::check(gridcore_mapper_new(polar ? GRIDCORE_MODE_POLAR : GRIDCORE_MODE_EXACT, 0.0f, &mapper), "mapper_new");
@@ -72,6 +71,9 @@ int main(int argc, char **argv) {
     gridcore_segmenter_free(seg);
     gridcore_mapper_free(mapper);
     return 0;
+  } catch (const example::UsageError &e) {
+    std::cerr << "segment: " << e.what() << "\n" << usage;
+    return 2;
   } catch (const std::exception &e) {
     std::cerr << "segment: error: " << e.what() << "\n";
     return 1;

@@ -306,6 +306,59 @@ fn minimal_equals_semgrid_layers_in_both_modes_and_on_threads_under_asan() {
     }
 }
 
+/// A misspelt mode, an unknown argument or an option without a whole number in its range is
+/// refused with the usage line and status 2, before anything is written (they used to fall
+/// back silently: `polr` computed exact mode, `--threads abc` one thread).
+#[test]
+fn the_examples_refuse_a_misspelt_mode_or_a_bad_option() {
+    let Some(b) = built() else { return };
+    let cases: [(&str, &[&str], &str); 8] = [
+        ("minimal", &["polr"], "unknown argument 'polr'"),
+        (
+            "minimal",
+            &["polar", "--threads", "abc"],
+            "--threads: expected a whole number from 1 to 16, got 'abc'",
+        ),
+        ("minimal", &["--threads", "17"], "got '17'"),
+        (
+            "minimal",
+            &["exact", "--bench"],
+            "--bench: expected a whole number from 1 to 1000000 after it",
+        ),
+        ("minimal", &["exact", "polar"], "exact and polar both given"),
+        (
+            "plain_exact",
+            &["--bench", "5x"],
+            "--bench: expected a whole number from 1 to 1000000, got '5x'",
+        ),
+        ("plain_exact", &["exact"], "unknown argument 'exact'"),
+        (
+            "minimal_shared",
+            &["--thread", "2"],
+            "unknown argument '--thread'",
+        ),
+    ];
+    for (exe, args, message) in cases {
+        let out = tempfile::tempdir().unwrap();
+        let result = Command::new(b.plain.join(exe))
+            .arg(&b.scan)
+            .arg(out.path())
+            .args(args)
+            .output()
+            .unwrap_or_else(|e| panic!("{exe}: cannot start: {e}"));
+        let stderr = String::from_utf8_lossy(&result.stderr);
+        assert_eq!(result.status.code(), Some(2), "{exe} {args:?}: {stderr}");
+        assert!(
+            stderr.contains(message) && stderr.contains("usage: "),
+            "{exe} {args:?}: {stderr}"
+        );
+        assert!(
+            std::fs::read_dir(out.path()).unwrap().next().is_none(),
+            "{exe} {args:?} wrote into its output directory"
+        );
+    }
+}
+
 #[test]
 fn minimal_against_the_shared_library_equals_semgrid_layers() {
     let Some(b) = built() else { return };
