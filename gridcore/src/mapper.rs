@@ -330,6 +330,23 @@ impl<'a> Sparse<'a> {
         let mut cell = [0u32; CHUNK];
         let mut height = [0.0f32; CHUNK];
         let offset = self.offset;
+        // The planes and the count of touched cells as locals for the whole scan, each plane a
+        // fixed-size array: the compiler keeps them in registers across the additions (through
+        // `self` it reloads them after every store, which might change them) and checks a
+        // point's cell once for all of them. The planes are always three whole ones (see
+        // `split`).
+        let (int_plane, rest) = self.planes.split_at_mut(CELLS.min(self.planes.len()));
+        let (min_plane, max_plane) = rest.split_at_mut(CELLS.min(rest.len()));
+        let (Some(int_plane), Some(min_plane), Some(max_plane)) = (
+            int_plane.first_chunk_mut::<CELLS>(),
+            min_plane.first_chunk_mut::<CELLS>(),
+            max_plane.first_chunk_mut::<CELLS>(),
+        ) else {
+            return stats;
+        };
+        let counts = &mut *self.counts;
+        let touched = &mut *self.touched;
+        let mut n_touched = self.n_touched;
         PointChunk::new().for_each(points, |c, _| {
             let (mut finite, mut inside) = (0, 0);
             cells_of(&c.x, &c.y, &mut cell);
@@ -347,46 +364,41 @@ impl<'a> Sparse<'a> {
             stats.outside_grid += finite - inside;
             let points = cell.iter().zip(height.iter()).zip(c.intensity.iter());
             for ((&i, &h), &intensity) in points.take(c.len) {
-                self.add(i as usize, h, intensity);
+                let i = i as usize;
+                let (Some(count), Some(s), Some(lo), Some(hi)) = (
+                    counts.get_mut(i),
+                    int_plane.get_mut(i),
+                    min_plane.get_mut(i),
+                    max_plane.get_mut(i),
+                ) else {
+                    continue;
+                };
+                let first = *count == 0;
+                *count = count.saturating_add(1);
+                // Without a branch on `first` (which cells repeat is data, not predictable): a
+                // first point replaces the cell's NaN, chosen by bits (the compiler turns a
+                // select of floats here into a branch). The sum starts from -0.0, which adds to
+                // any intensity without changing it (+0.0 would turn a -0.0 into +0.0). `h` is
+                // never NaN (finite point, finite offset), and then neither is a kept minimum
+                // or maximum, so plain comparisons take them.
+                let mask = u32::from(first).wrapping_neg();
+                let pick = |kept: f32, fresh: f32| {
+                    f32::from_bits((kept.to_bits() & !mask) | (fresh.to_bits() & mask))
+                };
+                *s = pick(*s, -0.0) + intensity;
+                let (l, u) = (pick(*lo, h), pick(*hi, h));
+                *lo = if h < l { h } else { l };
+                *hi = if h > u { h } else { u };
+                // The cell's index is always written, and kept by advancing only on a first
+                // point.
+                if let Some(t) = touched.get_mut(n_touched) {
+                    *t = i as u32;
+                    n_touched += usize::from(first);
+                }
             }
         });
+        self.n_touched = n_touched;
         stats
-    }
-
-    #[inline(always)]
-    fn add(&mut self, i: usize, h: f32, intensity: f32) {
-        let Some(count) = self.counts.get_mut(i) else {
-            return;
-        };
-        let first = *count == 0;
-        *count = count.saturating_add(1);
-        let (int_plane, rest) = self.planes.split_at_mut(CELLS.min(self.planes.len()));
-        let (min_plane, max_plane) = rest.split_at_mut(CELLS.min(rest.len()));
-        if let (Some(s), Some(lo), Some(hi)) = (
-            int_plane.get_mut(i),
-            min_plane.get_mut(i),
-            max_plane.get_mut(i),
-        ) {
-            // Without a branch on `first` (which cells repeat is data, not predictable): a
-            // first point replaces the cell's NaN, chosen by bits (the compiler turns a select
-            // of floats here into a branch). The sum starts from -0.0, which adds to any
-            // intensity without changing it (+0.0 would turn a -0.0 into +0.0). `h` is never
-            // NaN (finite point, finite offset), and then neither is a kept minimum or
-            // maximum, so plain comparisons take them.
-            let mask = u32::from(first).wrapping_neg();
-            let pick = |kept: f32, fresh: f32| {
-                f32::from_bits((kept.to_bits() & !mask) | (fresh.to_bits() & mask))
-            };
-            *s = pick(*s, -0.0) + intensity;
-            let (l, u) = (pick(*lo, h), pick(*hi, h));
-            *lo = if h < l { h } else { l };
-            *hi = if h > u { h } else { u };
-            // The cell's index is always written, and kept by advancing only on a first point.
-            if let Some(t) = self.touched.get_mut(self.n_touched) {
-                *t = i as u32;
-                self.n_touched += usize::from(first);
-            }
-        }
     }
 
     /// Divides the intensity sums by the counts (once, after [`Sparse::bin`]).
