@@ -335,13 +335,7 @@ impl<'a> Sparse<'a> {
         // `self` it reloads them after every store, which might change them) and checks a
         // point's cell once for all of them. The planes are always three whole ones (see
         // `split`).
-        let (int_plane, rest) = self.planes.split_at_mut(CELLS.min(self.planes.len()));
-        let (min_plane, max_plane) = rest.split_at_mut(CELLS.min(rest.len()));
-        let (Some(int_plane), Some(min_plane), Some(max_plane)) = (
-            int_plane.first_chunk_mut::<CELLS>(),
-            min_plane.first_chunk_mut::<CELLS>(),
-            max_plane.first_chunk_mut::<CELLS>(),
-        ) else {
+        let [int_plane, min_plane, max_plane, ..] = self.planes.as_chunks_mut::<CELLS>().0 else {
             return stats;
         };
         let counts = &mut *self.counts;
