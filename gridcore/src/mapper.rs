@@ -302,19 +302,19 @@ impl<'a> Sparse<'a> {
 
     /// Empties the cells the previous scan touched.
     fn reset(&mut self) {
+        // The planes as fixed-size arrays, as in `bin`: one check of a cell for all of them.
+        let [int_plane, min_plane, max_plane, ..] = self.planes.as_chunks_mut::<CELLS>().0 else {
+            return;
+        };
         for &i in self.touched.get(..self.n_touched).unwrap_or(&[]) {
             let i = i as usize;
-            for layer in [
-                Layer::Intensity,
-                Layer::MinDetectedHeight,
-                Layer::MaxDetectedHeight,
-            ] {
-                if let Some(v) = self.planes.get_mut(layer.offset() + i) {
-                    *v = f32::NAN;
-                }
-            }
-            if let Some(c) = self.counts.get_mut(i) {
-                *c = 0;
+            if let (Some(s), Some(lo), Some(hi), Some(c)) = (
+                int_plane.get_mut(i),
+                min_plane.get_mut(i),
+                max_plane.get_mut(i),
+                self.counts.get_mut(i),
+            ) {
+                (*s, *lo, *hi, *c) = (f32::NAN, f32::NAN, f32::NAN, 0);
             }
         }
         self.n_touched = 0;
@@ -397,12 +397,13 @@ impl<'a> Sparse<'a> {
 
     /// Divides the intensity sums by the counts (once, after [`Sparse::bin`]).
     fn divide(&mut self) {
+        // Every touched cell, without a branch on its count (which cells hold one point is
+        // data, not predictable): a division by 1 gives the sum's own bits. A touched cell has
+        // a count of at least 1.
         for &i in self.touched.get(..self.n_touched).unwrap_or(&[]) {
             let i = i as usize;
             if let (Some(s), Some(&c)) = (self.planes.get_mut(i), self.counts.get(i)) {
-                if c > 1 {
-                    *s /= c as f32;
-                }
+                *s /= c.max(1) as f32;
             }
         }
     }
