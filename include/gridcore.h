@@ -174,13 +174,13 @@ typedef uint32_t gridcore_status;
 typedef struct gridcore_encoder gridcore_encoder;
 
 /*
- A grid mapper: storage for one grid map (14 MB; 3.3 MB more in polar mode, plus the 8.6 MB
+ A grid mapper: storage for one grid map (14 MB; 3.3 MB more in polar mode, plus the 7.2 MB
  lookup table unless it shares one) reused scan after scan. Opaque handle.
  */
 typedef struct gridcore_mapper gridcore_mapper;
 
 /*
- The polar lookup table (8.6 MB, about half a second to build), shareable read-only by any
+ The polar lookup table (7.2 MB, about half a second to build), shareable read-only by any
  number of polar mappers, also across threads. Opaque handle.
  */
 typedef struct gridcore_polar_table gridcore_polar_table;

@@ -33,12 +33,12 @@ use crate::mapper::{GridMapper, Scan, Sparse};
 use crate::order::{self, Word};
 use crate::points::StridedPoints;
 use crate::polar::{
-    add_scan, remap_cells, Parts, PolarConfig, PolarGrid, PolarLut, Tables, BLOCK_CELLS,
+    add_scan, remap_cells, Parts, PolarConfig, PolarGrid, PolarLut, Tables, GROUP_CELLS,
 };
 use crate::{Error, Mode};
 use core::ops::Range;
 
-/// The share of the remap's table blocks that the polar ray task does in phase 1 when a scan
+/// The share of the remap's table groups that the polar ray task does in phase 1 when a scan
 /// is split (numerator, denominator), to fill the time the sparse layers take longer. How much
 /// longer depends on the CPU and on the code: on a VM with AVX-512, in the native build, the
 /// sparse layers took about 1.2 ms and the rays and the suffix pass about 0.7 ms of a 3.9 ms
@@ -148,7 +148,7 @@ enum ScanTask<'a, E = [u32; 0]> {
         offset: f64,
     },
     /// All rays into the polar grid's plane, then its suffix pass, then the remap of the first
-    /// band of cells (`obs`, `minh`: whole table blocks; empty on one thread). Clears the plane
+    /// band of cells (`obs`, `minh`: whole table groups; empty on one thread). Clears the plane
     /// first (it keeps the last scan's bin values).
     PolarRays {
         points: StridedPoints<'a>,
@@ -520,7 +520,7 @@ enum RemapTask<'a, E> {
     Remap {
         lut: &'a PolarLut<E>,
         values: &'a [f32],
-        first_block: usize,
+        first_group: usize,
         obs: &'a mut [f32],
         minh: &'a mut [f32],
     },
@@ -534,10 +534,10 @@ impl<E: AsRef<[u32]> + Sync> Task for RemapTask<'_, E> {
             RemapTask::Remap {
                 lut,
                 values,
-                first_block,
+                first_group,
                 obs,
                 minh,
-            } => remap_cells(lut, values, *first_block, obs, minh),
+            } => remap_cells(lut, values, *first_group, obs, minh),
             RemapTask::Done => {}
         }
     }
@@ -694,13 +694,13 @@ where
         // Phase 1: the sparse layers beside the rays, the suffix pass and, on more than one
         // thread, the remap of the first cells, which fill the time the sparse layers take
         // longer.
-        let blocks = obs.len() / BLOCK_CELLS;
+        let groups = obs.len() / GROUP_CELLS;
         let early = if parts > 1 {
-            blocks * EARLY_REMAP.0 / EARLY_REMAP.1
+            groups * EARLY_REMAP.0 / EARLY_REMAP.1
         } else {
             0
         };
-        let (early_obs, obs) = obs.split_at_mut((early * BLOCK_CELLS).min(obs.len()));
+        let (early_obs, obs) = obs.split_at_mut((early * GROUP_CELLS).min(obs.len()));
         let (early_minh, minh) = minh.split_at_mut(early_obs.len().min(minh.len()));
         let mut tasks = [
             ScanTask::Sparse {
@@ -728,13 +728,13 @@ where
         {
             let mut obs_bands: [&mut [f32]; MAX_PARTS] = Default::default();
             let mut min_bands: [&mut [f32]; MAX_PARTS] = Default::default();
-            // Bands of whole table blocks.
+            // Bands of whole groups of the table.
             let n = (REMAP_BANDS_PER_PART * parts).min(MAX_PARTS);
-            let b = bands(obs, n, BLOCK_CELLS, &mut obs_bands);
-            bands(minh, n, BLOCK_CELLS, &mut min_bands);
+            let b = bands(obs, n, GROUP_CELLS, &mut obs_bands);
+            bands(minh, n, GROUP_CELLS, &mut min_bands);
             let mut remaps: [RemapTask<'_, E>; MAX_PARTS] =
                 core::array::from_fn(|_| RemapTask::Done);
-            let mut first_block = early;
+            let mut first_group = early;
             for ((task, o), m) in remaps
                 .iter_mut()
                 .zip(obs_bands.iter_mut())
@@ -745,11 +745,11 @@ where
                 *task = RemapTask::Remap {
                     lut,
                     values,
-                    first_block,
+                    first_group,
                     obs: core::mem::take(o),
                     minh: core::mem::take(m),
                 };
-                first_block += l / BLOCK_CELLS;
+                first_group += l / GROUP_CELLS;
             }
             parallel.run_tasks(&mut remaps[..b]);
         }

@@ -210,17 +210,22 @@ fn polar_bin(cfg: &PolarConfig, range_bins: usize, x: f32, y: f32, r: f32) -> (u
 /// The polar-to-cartesian lookup table, built once into caller-provided storage and shared
 /// read-only by any number of [`PolarGrid`]s of the same configuration.
 ///
-/// Storage: `u32` values. Cells go in blocks of [`BLOCK_CELLS`] consecutive cells (row-major
-/// order; the last block of the grid has 5 cells and 3 unused lanes). First come
-/// `BLOCKS + 1` block offsets and the number of real entries, then the blocks' packed entries
+/// Storage: `u32` values. Cells go in groups of [`GROUP_CELLS`] (256) consecutive cells
+/// (row-major order; the grid's last group has 253 cells and 3 unused ones, without entries).
+/// Within a group the cells are ordered by their number of entries (fewest first, then by
+/// position) and taken 8 at a time in that order into blocks of [`BLOCK_CELLS`] lanes, so
+/// that a block's cells have about as many entries each. First come `BLOCKS + 1` block
+/// offsets (32 blocks per group) and the number of real entries, then per group one byte per
+/// cell, its place among the group's lanes (four to a `u32`), then the blocks' packed entries
 /// (polar bin in the low 22 bits, quantised weight in the high 10). A block of depth `d` (the
 /// largest entry count among its cells) holds `d` slots of [`BLOCK_CELLS`] entries: slot `k`
 /// holds the `k`-th entry of each of its cells, lane by lane. A cell with fewer than `d`
 /// entries repeats its last one with weight 0 (which changes neither its sum nor its minimum;
 /// a cell without entries takes bin 0 with weight 0), so the remap reads every block without a
 /// branch on the varying entry counts, and adds each cell's entries in the same order as a
-/// plain per-cell list would. [`PolarLut::required_len`] gives the length (about 2.14 M
-/// values, 8.6 MB, for the default configuration: 1.32 slots per entry).
+/// plain per-cell list would. [`PolarLut::required_len`] gives the length (about 1.80 M
+/// values, 7.2 MB, for the default configuration: 1.025 slots per entry; blocks of 8
+/// consecutive cells padded to 1.32).
 #[derive(Debug)]
 pub struct PolarLut<E> {
     buf: E,
@@ -270,33 +275,52 @@ impl<E: AsRef<[u32]>> PolarLut<E> {
         self.buf
     }
 
-    /// The block offsets (`BLOCKS + 1`) and the slots.
-    fn offsets_and_slots(&self) -> (&[u32], &[u32]) {
+    /// The block offsets (`BLOCKS + 1`), the groups' cell orders and the slots.
+    fn parts(&self) -> (&[u32], &[u32], &[u32]) {
         let b = self.buf.as_ref();
         let (head, slots) = b.split_at(HEADER_LEN.min(b.len()));
-        (head.get(..BLOCKS + 1).unwrap_or(&[]), slots)
+        let order = head.get(BLOCKS + 2..).unwrap_or(&[]);
+        (head.get(..BLOCKS + 1).unwrap_or(&[]), order, slots)
     }
 }
 
 impl<E: AsRef<[u32]> + AsMut<[u32]>> PolarLut<E> {
     /// Builds the table for `config` into `buf`, which must hold at least
     /// [`PolarLut::required_len`] values (extra length is left unused).
-    pub fn build(mut buf: E, config: PolarConfig) -> Result<Self, Error> {
+    pub fn build(buf: E, config: PolarConfig) -> Result<Self, Error> {
+        Self::build_caching(buf, config, GROUP_CACHE)
+    }
+
+    /// [`PolarLut::build`], keeping at most `cache` entries of a group from sampling (at most
+    /// [`GROUP_CACHE`]; a group with more is sampled twice).
+    fn build_caching(mut buf: E, config: PolarConfig, cache: usize) -> Result<Self, Error> {
         config.check()?;
         let b = buf.as_mut();
         if b.len() < HEADER_LEN {
             return Err(Error::BufferTooShort);
         }
         let (head, slots) = b.split_at_mut(HEADER_LEN);
+        let (offsets, order) = head.split_at_mut(BLOCKS + 2);
+        let (offsets, order) = (offsets.as_chunks_mut::<BLOCKS_PER_GROUP>().0, order);
         let mut scratch = CellScratch::new(&config);
         let mut n = 0usize;
         let mut entries = 0usize;
-        for (block, offset) in head.iter_mut().take(BLOCKS).enumerate() {
-            *offset = u32::try_from(n).map_err(|_| Error::InvalidConfig)?;
+        let groups = offsets
+            .iter_mut()
+            .zip(order.as_chunks_mut::<ORDER_WORDS>().0);
+        for (group, (offsets, order)) in groups.enumerate() {
             let dst = slots.get_mut(n..).ok_or(Error::BufferTooShort)?;
-            let depth = scratch.write_block(&config, block, dst)?;
-            entries += scratch.block_entries;
-            n += depth * BLOCK_CELLS;
+            let (written, lanes) = scratch.write_group(&config, group, dst, offsets, n, cache)?;
+            entries += scratch.group_entries;
+            n += written;
+            // Every cell's place among the lanes.
+            let mut places = [0u8; GROUP_CELLS];
+            for (&cell, place) in lanes.iter().zip(0..=u8::MAX) {
+                places[usize::from(cell)] = place;
+            }
+            for (word, places) in order.iter_mut().zip(places.as_chunks::<4>().0) {
+                *word = u32::from_le_bytes(*places);
+            }
         }
         head[BLOCKS] = u32::try_from(n).map_err(|_| Error::InvalidConfig)?;
         head[BLOCKS + 1] = u32::try_from(entries).map_err(|_| Error::InvalidConfig)?;
@@ -306,29 +330,64 @@ impl<E: AsRef<[u32]> + AsMut<[u32]>> PolarLut<E> {
 
 /// Cells per block of the lookup table (lanes of the remap).
 pub const BLOCK_CELLS: usize = 8;
+/// Consecutive cells whose blocks the lookup table forms in the order of their entry counts.
+pub(crate) const GROUP_CELLS: usize = 256;
+const BLOCKS_PER_GROUP: usize = GROUP_CELLS / BLOCK_CELLS;
+/// Groups of the lookup table (the last one has cells past the grid, without entries).
+const GROUPS: usize = CELLS.div_ceil(GROUP_CELLS);
 /// Number of blocks of the lookup table.
-const BLOCKS: usize = CELLS.div_ceil(BLOCK_CELLS);
-/// `u32` values before the table's slots: block offsets and the entry count.
-const HEADER_LEN: usize = BLOCKS + 2;
+const BLOCKS: usize = GROUPS * BLOCKS_PER_GROUP;
+/// `u32` words of one group's cell order: a byte per cell (its place among the group's
+/// lanes), four cells per word.
+const ORDER_WORDS: usize = GROUP_CELLS / 4;
+/// `u32` values before the table's slots: block offsets, the slot and entry counts, then every
+/// group's cell order.
+const HEADER_LEN: usize = BLOCKS + 2 + GROUPS * ORDER_WORDS;
+/// Packed entries of one group that [`CellScratch::write_group`] keeps from sampling; a group
+/// with more is sampled twice.
+const GROUP_CACHE: usize = 8192;
 
 /// Length of the lookup table of the default [`PolarConfig`] in `u32` values (header and
 /// slots), known without sampling; a test samples it again.
 pub const DEFAULT_LUT_LEN: usize = HEADER_LEN + DEFAULT_LUT_SLOTS;
-const DEFAULT_LUT_SLOTS: usize = 2_075_344;
+const DEFAULT_LUT_SLOTS: usize = 1_614_936;
 
 /// Number of table slots (entries with the blocks' padding) for `config` (a checked
 /// configuration), by sampling every cell.
 fn count_slots(config: PolarConfig) -> usize {
     let mut scratch = CellScratch::new(&config);
     let mut slots = 0;
-    for block in 0..BLOCKS {
-        let depth = (0..BLOCK_CELLS)
-            .map(|l| scratch.sample(&config, block * BLOCK_CELLS + l))
-            .max()
-            .unwrap_or(0);
-        slots += depth * BLOCK_CELLS;
+    for group in 0..GROUPS {
+        let mut counts = [0usize; GROUP_CELLS];
+        for (lane, count) in counts.iter_mut().enumerate() {
+            *count = scratch.sample(&config, group * GROUP_CELLS + lane);
+        }
+        let lanes = order_by_count(&counts);
+        for block in lanes.as_chunks::<BLOCK_CELLS>().0 {
+            slots += block_depth(&counts, block) * BLOCK_CELLS;
+        }
     }
     slots
+}
+
+/// A group's cells (their offsets in the group) by their entry counts, fewest first, and by
+/// offset among equal counts.
+fn order_by_count(counts: &[usize; GROUP_CELLS]) -> [u8; GROUP_CELLS] {
+    let mut lanes = [0u8; GROUP_CELLS];
+    for (lane, l) in lanes.iter_mut().zip(0..=u8::MAX) {
+        *lane = l;
+    }
+    lanes.sort_unstable_by_key(|&l| (counts[usize::from(l)], l));
+    lanes
+}
+
+/// The most entries of the cells of one block (offsets in the group).
+fn block_depth(counts: &[usize; GROUP_CELLS], block: &[u8; BLOCK_CELLS]) -> usize {
+    block
+        .iter()
+        .map(|&l| counts[usize::from(l)])
+        .max()
+        .unwrap_or(0)
 }
 
 /// Per-cell sampling state of the table builder (on the stack, no allocation).
@@ -339,8 +398,10 @@ struct CellScratch {
     sums: [f32; MAX_BINS_PER_CELL],
     len: usize,
     samples: usize,
-    /// Entries of the last block [`CellScratch::write_block`] wrote.
-    block_entries: usize,
+    /// One group's packed entries, cell after cell, while they fit.
+    cache: [u32; GROUP_CACHE],
+    /// Entries of the last group [`CellScratch::write_group`] wrote.
+    group_entries: usize,
 }
 
 impl CellScratch {
@@ -359,7 +420,8 @@ impl CellScratch {
             sums: [0.0; MAX_BINS_PER_CELL],
             len: 0,
             samples: 1,
-            block_entries: 0,
+            cache: [0; GROUP_CACHE],
+            group_entries: 0,
         }
     }
 
@@ -443,49 +505,82 @@ impl CellScratch {
         }
     }
 
-    /// Samples the cells of `block` and writes them into `dst` (which starts at the block's
-    /// first slot), lane by lane, then pads every lane to the block's depth; returns the depth.
-    fn write_block(
+    /// The `e`-th entry of the last sampled cell, packed: its bin and its quantised weight.
+    fn packed(&self, e: usize) -> u32 {
+        let inv = 1.0 / self.samples as f64;
+        let (bin, sum) = (self.bins[e], self.sums[e]);
+        let w = (f64::from(sum) * inv * WEIGHT_SCALE + 0.5) as u32;
+        (bin & BIN_MASK) | (w.min(WEIGHT_MASK) << BIN_BITS)
+    }
+
+    /// Samples the cells of `group` and writes its blocks into `dst` (which starts at the
+    /// group's first slot, slot `first` of the table): the group's cells in the order of
+    /// their entry counts (see [`order_by_count`]), 8 to a block, each block's cells lane by
+    /// lane and padded to the block's depth, each block's first slot into `offsets`. Keeps
+    /// at most `cache` entries from sampling; a group with more is sampled again cell by cell.
+    /// Returns the slots written and the order.
+    fn write_group(
         &mut self,
         cfg: &PolarConfig,
-        block: usize,
+        group: usize,
         dst: &mut [u32],
-    ) -> Result<usize, Error> {
-        let mut counts = [0usize; BLOCK_CELLS];
-        self.block_entries = 0;
+        offsets: &mut [u32; BLOCKS_PER_GROUP],
+        first: usize,
+        cache: usize,
+    ) -> Result<(usize, [u8; GROUP_CELLS]), Error> {
+        let cache = cache.min(GROUP_CACHE);
+        // Every cell's count, and its entries while they fit the cache.
+        let mut counts = [0usize; GROUP_CELLS];
+        let mut cached = 0usize;
         for (lane, count) in counts.iter_mut().enumerate() {
             // Past the grid's last cell `sample` finds no entry.
-            let k = self.sample(cfg, block * BLOCK_CELLS + lane);
-            let inv = 1.0 / self.samples as f64;
-            for (e, (&bin, &sum)) in self.bins.iter().zip(self.sums.iter()).take(k).enumerate() {
-                let w = (f64::from(sum) * inv * WEIGHT_SCALE + 0.5) as u32;
-                let slot = dst
-                    .get_mut(e * BLOCK_CELLS + lane)
-                    .ok_or(Error::BufferTooShort)?;
-                *slot = (bin & BIN_MASK) | (w.min(WEIGHT_MASK) << BIN_BITS);
+            *count = self.sample(cfg, group * GROUP_CELLS + lane);
+            if cached + *count <= cache {
+                for e in 0..*count {
+                    self.cache[cached + e] = self.packed(e);
+                }
             }
-            *count = k;
-            self.block_entries += k;
+            cached += *count;
         }
-        let depth = counts.iter().copied().max().unwrap_or(0);
-        let block = dst
-            .get_mut(..depth * BLOCK_CELLS)
-            .ok_or(Error::BufferTooShort)?;
-        for (lane, &count) in counts.iter().enumerate() {
-            // The lane's last bin with weight 0, or bin 0 for a lane without entries.
-            let pad = count
-                .checked_sub(1)
-                .and_then(|e| block.get(e * BLOCK_CELLS + lane))
-                .map_or(0, |&p| p & BIN_MASK);
-            for slot in block
-                .iter_mut()
-                .skip(count * BLOCK_CELLS + lane)
-                .step_by(BLOCK_CELLS)
-            {
-                *slot = pad;
+        self.group_entries = cached;
+        let resample = cached > cache;
+        let mut starts = [0usize; GROUP_CELLS];
+        let mut at = 0;
+        for (start, &count) in starts.iter_mut().zip(counts.iter()) {
+            *start = at;
+            at += count;
+        }
+        let lanes = order_by_count(&counts);
+        let mut n = 0;
+        for (block, offset) in lanes.as_chunks::<BLOCK_CELLS>().0.iter().zip(offsets) {
+            *offset = u32::try_from(first + n).map_err(|_| Error::InvalidConfig)?;
+            let depth = block_depth(&counts, block);
+            let slots = dst
+                .get_mut(n..n + depth * BLOCK_CELLS)
+                .ok_or(Error::BufferTooShort)?;
+            for (lane, &cell) in block.iter().enumerate() {
+                let cell = usize::from(cell);
+                let count = counts[cell];
+                if resample {
+                    self.sample(cfg, group * GROUP_CELLS + cell);
+                }
+                let mut last = 0;
+                for (e, slot) in slots.iter_mut().skip(lane).step_by(BLOCK_CELLS).enumerate() {
+                    // The cell's entries, then its last bin with weight 0 (bin 0 for a cell
+                    // without entries).
+                    *slot = if e >= count {
+                        last & BIN_MASK
+                    } else if resample {
+                        self.packed(e)
+                    } else {
+                        self.cache.get(starts[cell] + e).copied().unwrap_or(0)
+                    };
+                    last = *slot;
+                }
             }
+            n += depth * BLOCK_CELLS;
         }
-        Ok(depth)
+        Ok((n, lanes))
     }
 }
 
@@ -801,70 +896,134 @@ fn add_rays_to(bins: &mut [f32], tables: &Tables<'_>, points: &StridedPoints<'_>
 /// cast, which compiles to scalar code with branches: below 2^23 by [`floor_f32`], above it
 /// `acc + 0.5` is whole already, and the cast's saturation at `i32::MAX` (2^31 as f32) and its
 /// 0 for NaN are kept. For `acc >= 0` (a sum of products of non-negative weights and factors)
-/// or NaN; a negative `acc` would give 0.
+/// or NaN; a negative `acc` would give 0. Both roundings are computed and one is selected, so
+/// that 8 of them unrolled still vectorise (with a branch, the compiler keeps them scalar).
 #[inline(always)]
 fn round_rays(acc: f32) -> f32 {
     let x = acc + 0.5;
     let x = if x >= 0.0 { x } else { 0.0 };
+    // The largest f32 below 2^23 keeps `floor_f32` in its range.
+    let small = floor_f32(x.min(8_388_607.5)) as i32 as f32;
+    let large = x.min(2_147_483_648.0);
     if x < 8_388_608.0 {
-        floor_f32(x) as i32 as f32
+        small
     } else {
-        x.min(2_147_483_648.0)
+        large
     }
 }
 
-/// Remaps the cells from block `first_block` on (cell `first_block * BLOCK_CELLS`, for
-/// `observability.len()` cells) from the bin values `values` (after [`add_scan`])
-/// through `lut` into the two planes' parts.
-///
-/// Every block is gathered lane by lane over its slots, without a branch: the compiler may turn
-/// the lanes into vector gathers where it judges them faster (for Zen 2, AVX2, it does not and
-/// keeps scalar loads).
+/// Remaps the cells from group `first_group` on (cell `first_group * GROUP_CELLS`, for
+/// `observability.len()` cells) from the bin values `values` (after [`add_scan`]) through
+/// `lut` into the two planes' parts.
 pub(crate) fn remap_cells<E: AsRef<[u32]>>(
     lut: &PolarLut<E>,
     values: &[f32],
-    first_block: usize,
+    first_group: usize,
     observability: &mut [f32],
     min_observed: &mut [f32],
 ) {
-    let (offsets, slots) = lut.offsets_and_slots();
-    let offsets = offsets.get(first_block..).unwrap_or(&[]);
+    let (offsets, order, slots) = lut.parts();
     let (weights, heights) = values.split_at(values.len() / 2);
-    // Clamping a bin to the plane keeps the gathers free of bounds checks; only a table of
-    // another configuration (refused before) could hold a bin past the plane.
-    let Some(last) = weights.len().min(heights.len()).checked_sub(1) else {
-        return;
-    };
-    // In u32 (the gathers take 32-bit indices): the bins fit 22 bits.
-    let last = last.min(BIN_MASK as usize) as u32;
-    let blocks = observability
-        .chunks_mut(BLOCK_CELLS)
-        .zip(min_observed.chunks_mut(BLOCK_CELLS));
-    for ((obs, minh), ends) in blocks.zip(offsets.windows(2)) {
-        let block = slots.get(ends[0] as usize..ends[1] as usize).unwrap_or(&[]);
-        let (block, _) = block.as_chunks::<BLOCK_CELLS>();
-        let mut acc = [0.0f32; BLOCK_CELLS];
-        let mut low = [f32::INFINITY; BLOCK_CELLS];
-        for slot in block {
+    let bins = BinValues { weights, heights };
+    let groups = observability
+        .chunks_mut(GROUP_CELLS)
+        .zip(min_observed.chunks_mut(GROUP_CELLS));
+    for ((obs, minh), g) in groups.zip(first_group..) {
+        let b = g * BLOCKS_PER_GROUP;
+        let (Some(offsets), Some(order)) = (
+            offsets.get(b..b + BLOCKS_PER_GROUP + 1),
+            order.get(g * ORDER_WORDS..(g + 1) * ORDER_WORDS),
+        ) else {
+            return;
+        };
+        let mut places = [0u8; GROUP_CELLS];
+        for (places, word) in places.as_chunks_mut::<4>().0.iter_mut().zip(order) {
+            *places = word.to_le_bytes();
+        }
+        let group = Group {
+            offsets,
+            places: &places,
+            slots,
+        };
+        group.remap(&bins, obs, minh);
+    }
+}
+
+/// The bin plane's two halves after the suffix pass.
+struct BinValues<'a> {
+    weights: &'a [f32],
+    heights: &'a [f32],
+}
+
+/// One group of the lookup table: its blocks' offsets (one more, the end), every cell's place
+/// in the order of its blocks' lanes, and the table's slots.
+struct Group<'a> {
+    offsets: &'a [u32],
+    places: &'a [u8; GROUP_CELLS],
+    slots: &'a [u32],
+}
+
+impl Group<'_> {
+    /// The group's cells into `obs` and `minh` (its first cells, all of them but in the grid's
+    /// last group).
+    ///
+    /// Every block is gathered lane by lane over its slots, without a branch: the compiler may
+    /// turn the lanes into vector gathers where it judges them faster (for Zen 2, AVX2, it does
+    /// not and keeps scalar loads). The blocks' results go to the planes in the cells' order
+    /// last, so that they are rounded 8 at a time.
+    fn remap(&self, bins: &BinValues<'_>, obs: &mut [f32], minh: &mut [f32]) {
+        let (weights, heights) = (bins.weights, bins.heights);
+        // Clamping a bin to the plane keeps the gathers free of bounds checks; only a table of
+        // another configuration (refused before) could hold a bin past the plane.
+        let Some(last) = weights.len().min(heights.len()).checked_sub(1) else {
+            return;
+        };
+        // In u32 (the gathers take 32-bit indices): the bins fit 22 bits.
+        let last = last.min(BIN_MASK as usize) as u32;
+        let mut rays = [0.0f32; GROUP_CELLS];
+        let mut height = [0.0f32; GROUP_CELLS];
+        let results = rays
+            .as_chunks_mut::<BLOCK_CELLS>()
+            .0
+            .iter_mut()
+            .zip(height.as_chunks_mut::<BLOCK_CELLS>().0.iter_mut());
+        for (ends, (rays, height)) in self.offsets.windows(2).zip(results) {
+            let block = self
+                .slots
+                .get(ends[0] as usize..ends[1] as usize)
+                .unwrap_or(&[]);
+            let (block, _) = block.as_chunks::<BLOCK_CELLS>();
+            let mut acc = [0.0f32; BLOCK_CELLS];
+            let mut low = [f32::INFINITY; BLOCK_CELLS];
+            for slot in block {
+                for lane in 0..BLOCK_CELLS {
+                    let p = slot[lane];
+                    // The halves share the index (two gathers where the compiler uses them).
+                    let i = (p & BIN_MASK).min(last) as usize;
+                    let (weight, lowest_height) = (weights[i], heights[i]);
+                    acc[lane] += (p >> BIN_BITS) as f32 * weight;
+                    low[lane] = if lowest_height < low[lane] {
+                        lowest_height
+                    } else {
+                        low[lane]
+                    };
+                }
+            }
+            // The exact layer counts whole rays: round the estimate to one. A cell estimated at
+            // no ray has no observed height either.
             for lane in 0..BLOCK_CELLS {
-                let p = slot[lane];
-                // The halves share the index (two gathers where the compiler uses them).
-                let i = (p & BIN_MASK).min(last) as usize;
-                let (weight, lowest_height) = (weights[i], heights[i]);
-                acc[lane] += (p >> BIN_BITS) as f32 * weight;
-                low[lane] = if lowest_height < low[lane] {
-                    lowest_height
-                } else {
+                rays[lane] = round_rays(acc[lane]);
+                height[lane] = if acc[lane] >= 0.5 {
                     low[lane]
+                } else {
+                    f32::NAN
                 };
             }
         }
         let cells = obs.iter_mut().zip(minh.iter_mut());
-        for ((obs, minh), (&acc, &low)) in cells.zip(acc.iter().zip(low.iter())) {
-            // The exact layer counts whole rays: round the estimate to one. A cell estimated at
-            // no ray has no observed height either.
-            *obs = round_rays(acc);
-            *minh = if acc >= 0.5 { low } else { f32::NAN };
+        for ((obs, minh), &place) in cells.zip(self.places.iter()) {
+            *obs = rays[usize::from(place)];
+            *minh = height[usize::from(place)];
         }
     }
 }
@@ -1098,6 +1257,27 @@ mod tests {
         assert_eq!(lut.entries(), padded);
         // Blocks do pad: more slots than entries.
         assert!(lut.storage_len() - HEADER_LEN > padded);
+    }
+
+    #[test]
+    fn the_table_pads_little_and_a_group_sampled_again_gives_the_same_slots() {
+        // Groups whose entries do not fit the builder's cache are sampled again cell by cell;
+        // no cache at all takes that path for every group, which the default configuration
+        // takes for none of its groups.
+        let cfg = PolarConfig {
+            azimuth_bins: 1024,
+            range_bin_m: 0.5,
+        };
+        let len = PolarLut::<&[u32]>::required_len(cfg).unwrap();
+        let cached = PolarLut::build(vec![0u32; len], cfg).unwrap();
+        let sampled = PolarLut::build_caching(vec![0u32; len], cfg, 0).unwrap();
+        assert!(cached.entries() > 0);
+        assert_eq!(cached.entries(), sampled.entries());
+        // Blocks of cells with equal entry counts pad little (this configuration: 1.04 slots
+        // per entry; blocks of 8 consecutive cells padded 1.32 in the default one).
+        let slots = cached.storage_len() - HEADER_LEN;
+        assert!(slots * 100 < cached.entries() * 105, "{slots} slots");
+        assert!(cached.into_inner() == sampled.into_inner());
     }
 
     #[test]

@@ -147,13 +147,13 @@ pub struct gridcore_stats {
     pub outside_grid: usize,
 }
 
-/// A grid mapper: storage for one grid map (14 MB; 3.3 MB more in polar mode, plus the 8.6 MB
+/// A grid mapper: storage for one grid map (14 MB; 3.3 MB more in polar mode, plus the 7.2 MB
 /// lookup table unless it shares one) reused scan after scan. Opaque handle.
 pub struct gridcore_mapper {
     _opaque: [u8; 0],
 }
 
-/// The polar lookup table (8.6 MB, about half a second to build), shareable read-only by any
+/// The polar lookup table (7.2 MB, about half a second to build), shareable read-only by any
 /// number of polar mappers, also across threads. Opaque handle.
 pub struct gridcore_polar_table {
     _opaque: [u8; 0],
