@@ -331,7 +331,7 @@ impl<E: AsRef<[u32]> + AsMut<[u32]>> PolarLut<E> {
 /// Cells per block of the lookup table (lanes of the remap).
 pub const BLOCK_CELLS: usize = 8;
 /// Consecutive cells whose blocks the lookup table forms in the order of their entry counts.
-pub(crate) const GROUP_CELLS: usize = 256;
+pub const GROUP_CELLS: usize = 256;
 const BLOCKS_PER_GROUP: usize = GROUP_CELLS / BLOCK_CELLS;
 /// Groups of the lookup table (the last one has cells past the grid, without entries).
 const GROUPS: usize = CELLS.div_ceil(GROUP_CELLS);
