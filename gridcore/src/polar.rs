@@ -310,14 +310,9 @@ impl<E: AsRef<[u32]> + AsMut<[u32]>> PolarLut<E> {
             .zip(order.as_chunks_mut::<ORDER_WORDS>().0);
         for (group, (offsets, order)) in groups.enumerate() {
             let dst = slots.get_mut(n..).ok_or(Error::BufferTooShort)?;
-            let (written, lanes) = scratch.write_group(&config, group, dst, offsets, n, cache)?;
+            let (written, places) = scratch.write_group(&config, group, dst, offsets, n, cache)?;
             entries += scratch.group_entries;
             n += written;
-            // Every cell's place among the lanes.
-            let mut places = [0u8; GROUP_CELLS];
-            for (&cell, place) in lanes.iter().zip(0..=u8::MAX) {
-                places[usize::from(cell)] = place;
-            }
             for (word, places) in order.iter_mut().zip(places.as_chunks::<4>().0) {
                 *word = u32::from_le_bytes(*places);
             }
@@ -518,7 +513,7 @@ impl CellScratch {
     /// their entry counts (see [`order_by_count`]), 8 to a block, each block's cells lane by
     /// lane and padded to the block's depth, each block's first slot into `offsets`. Keeps
     /// at most `cache` entries from sampling; a group with more is sampled again cell by cell.
-    /// Returns the slots written and the order.
+    /// Returns the slots written and every cell's place among the group's lanes.
     fn write_group(
         &mut self,
         cfg: &PolarConfig,
@@ -580,7 +575,11 @@ impl CellScratch {
             }
             n += depth * BLOCK_CELLS;
         }
-        Ok((n, lanes))
+        let mut places = [0u8; GROUP_CELLS];
+        for (&cell, place) in lanes.iter().zip(0..=u8::MAX) {
+            places[usize::from(cell)] = place;
+        }
+        Ok((n, places))
     }
 }
 
@@ -924,7 +923,6 @@ pub(crate) fn remap_cells<E: AsRef<[u32]>>(
 ) {
     let (offsets, order, slots) = lut.parts();
     let (weights, heights) = values.split_at(values.len() / 2);
-    let bins = BinValues { weights, heights };
     let groups = observability
         .chunks_mut(GROUP_CELLS)
         .zip(min_observed.chunks_mut(GROUP_CELLS));
@@ -945,14 +943,8 @@ pub(crate) fn remap_cells<E: AsRef<[u32]>>(
             places: &places,
             slots,
         };
-        group.remap(&bins, obs, minh);
+        group.remap(weights, heights, obs, minh);
     }
-}
-
-/// The bin plane's two halves after the suffix pass.
-struct BinValues<'a> {
-    weights: &'a [f32],
-    heights: &'a [f32],
 }
 
 /// One group of the lookup table: its blocks' offsets (one more, the end), every cell's place
@@ -965,14 +957,13 @@ struct Group<'a> {
 
 impl Group<'_> {
     /// The group's cells into `obs` and `minh` (its first cells, all of them but in the grid's
-    /// last group).
+    /// last group) from the bin plane's two halves after the suffix pass.
     ///
     /// Every block is gathered lane by lane over its slots, without a branch: the compiler may
     /// turn the lanes into vector gathers where it judges them faster (for Zen 2, AVX2, it does
     /// not and keeps scalar loads). The blocks' results go to the planes in the cells' order
     /// last, so that they are rounded 8 at a time.
-    fn remap(&self, bins: &BinValues<'_>, obs: &mut [f32], minh: &mut [f32]) {
-        let (weights, heights) = (bins.weights, bins.heights);
+    fn remap(&self, weights: &[f32], heights: &[f32], obs: &mut [f32], minh: &mut [f32]) {
         // Clamping a bin to the plane keeps the gathers free of bounds checks; only a table of
         // another configuration (refused before) could hold a bin past the plane.
         let Some(last) = weights.len().min(heights.len()).checked_sub(1) else {
