@@ -76,23 +76,13 @@ fn every_whole_grid_call_fits_a_small_stack() {
         assert!(mapper.compute_exact(&points).unwrap().used > 0);
         assert!(mapper.compute_polar(&points, lut, &mut grid).unwrap().used > 0);
         let parts = 4;
-        for mode in [Mode::Exact, Mode::Polar] {
-            let mut extra = vec![0.0f32; parallel_extra_len(mode, parts, config).unwrap()];
-            let stats = match mode {
-                Mode::Exact => {
-                    mapper.compute_exact_parallel(&points, &mut extra, parts, &Sequential)
-                }
-                Mode::Polar => mapper.compute_polar_parallel(
-                    &points,
-                    lut,
-                    &mut grid,
-                    &mut extra,
-                    parts,
-                    &Sequential,
-                ),
-            };
-            assert!(stats.unwrap().used > 0);
-        }
+        let mut extra = vec![0.0f32; parallel_extra_len(Mode::Exact, parts, config).unwrap()];
+        let stats = mapper.compute_exact_parallel(&points, &mut extra, parts, &Sequential);
+        assert!(stats.unwrap().used > 0);
+        let mut extra = vec![0.0f32; parallel_extra_len(Mode::Polar, parts, config).unwrap()];
+        let stats =
+            mapper.compute_polar_parallel(&points, lut, &mut grid, &mut extra, parts, &Sequential);
+        assert!(stats.unwrap().used > 0);
     });
     on_small_stack("ClassCounts", STACK, "STACK_KB", move || {
         let map = LabelMap::default();
