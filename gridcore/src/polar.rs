@@ -290,7 +290,7 @@ impl<E: AsRef<[u32]> + AsMut<[u32]>> PolarLut<E> {
     ///
     /// The sampling scratch (about 80 KiB) is on the calling thread's stack: the build needs
     /// about 100 KiB of it on x86-64 (`gridcore/tests/stack.rs` builds on a 128 KiB stack),
-    /// where the mapper's calls need about 32 KiB.
+    /// where the mapper's calls need 24-32 KiB.
     pub fn build(buf: E, config: PolarConfig) -> Result<Self, Error> {
         Self::build_caching(buf, config, GROUP_CACHE)
     }

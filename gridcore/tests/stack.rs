@@ -4,7 +4,8 @@
 //! fails). `STACK_KB=n` (and `BUILD_STACK_KB=n`) run them on smaller stacks, to find the need.
 //!
 //! The README gives these figures to firmware and embedded users, whose stacks are small: keep
-//! them equal. Measured (test and release profiles): the build 96-104 KiB, the rest 24-32 KiB.
+//! them equal. Measured: the build 96-104 KiB (test and release profiles), the rest 24-32 KiB
+//! (test profile; less than 24 KiB in release).
 
 use gridcore::{
     parallel_extra_len, ClassCounts, ConfusionMatrix, GridMapper, LabelMap, MapperConfig, Mode,
