@@ -34,7 +34,8 @@
 //! points streamed through an optional `nalgebra` isometry for multi-scan aggregation) and the
 //! weighted argmax of [`encode_cell`]; [`ConfusionMatrix`] scores predictions with per-class IoU.
 //!
-//! With the `alloc` feature, `new_boxed` constructors ([`GridMapper::new_boxed`],
+//! With the `alloc` feature, [`OwnedMapper`] owns its storage (and shares a polar table,
+//! [`SharedLut`]), and `new_boxed` constructors ([`GridMapper::new_boxed`],
 //! [`PolarLut::new_boxed`], [`PolarGrid::new_boxed`], [`ClassCounts::new_boxed`]) take the
 //! storage from the heap, reporting allocation failure as [`Error::OutOfMemory`].
 //! The `std` feature (for hosted targets; implies `alloc`) uses std's square root instead of
@@ -58,10 +59,12 @@ pub mod geometry;
 pub mod labels;
 mod layers;
 mod mapper;
-mod order;
+#[cfg(feature = "alloc")]
+mod owned;
 pub mod parallel;
 mod points;
 pub mod polar;
+mod sparse;
 
 pub use confusion::ConfusionMatrix;
 pub use encode::{encode_cell, ClassCounts, CountStats, Select, CLASS_COUNTS_LEN};
@@ -71,6 +74,8 @@ pub use labels::{LabelMap, CLASSES, CLASS_NAMES, UNLABELED};
 pub use layers::{GridLayers, Layer, ScanStats, LAYERS_LEN, LAYER_COUNT};
 pub use mapper::{GridMapper, MapperConfig, Mode, SCRATCH_LEN};
 pub use nalgebra;
+#[cfg(feature = "alloc")]
+pub use owned::{shared_lut, Footprint, OwnedMapper, SharedLut};
 pub use parallel::{parallel_extra_len, Parallel, Sequential, Task, MAX_PARTS};
 pub use points::{Point, PointLayout, StridedPoints};
 pub use polar::{PolarConfig, PolarGrid, PolarLut, DEFAULT_LUT_LEN};

@@ -6,7 +6,7 @@
 //! steps there). The layers do not depend on the order (whole counts and minima; see
 //! [`crate::parallel`]), only the time: for the first shared KITTI scan on a Zen 2 VM about a
 //! tenth less, the sort included, on a lightly loaded host, and about 40 % less on a busy one
-//! (README, "Speed").
+//! (`docs/performance-log.md`).
 //!
 //! The sort is a counting sort by sector of azimuth into caller-provided space, which takes a
 //! copy of each ray's x, y and z, so that the rays then read their points in sequence.
@@ -15,8 +15,8 @@ use crate::geometry::floor_f32;
 use crate::points::{PointChunk, StridedPoints, CHUNK};
 
 /// Sectors of azimuth: 0.088 degrees wide on average, 0.11 at most (see [`sector`]); the rays
-/// of one sector are close to parallel. (1,024 sectors took about 3 % longer, 16,384 no less:
-/// native build, fifteen interleaved rounds on a Zen 2 VM.)
+/// of one sector are close to parallel. (Fewer sectors ran slower, more no faster:
+/// `docs/performance-log.md`, "Exact mode's sectors".)
 pub(crate) const SECTORS: usize = 4096;
 
 /// A 32-bit word of the space the sort writes into: the mapper's `u32` scratch or `f32`

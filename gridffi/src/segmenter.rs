@@ -2,10 +2,17 @@
 //! or on layers the caller holds. The header declares these functions inside
 //! `#if defined(GRIDCORE_INFER)`; the package built with the feature defines it.
 
-use super::*;
+use crate::boundary::lock;
+use crate::gridcore_status;
+use crate::handles::Registry;
+use crate::mapper::{gridcore_mapper, MAPPERS};
+use crate::status::write_message;
+use gridcore::{CELLS, LAYERS_LEN};
 use gridinfer::{Provider, Segmenter, SegmenterOptions};
 use std::cell::RefCell;
+use std::ffi::c_char;
 use std::ffi::CStr;
+use std::sync::Mutex;
 
 /// Execution provider: the best this library and its ONNX Runtime have (TensorRT, CUDA, then
 /// the CPU, falling back with a warning on stderr).

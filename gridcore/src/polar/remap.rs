@@ -1,0 +1,131 @@
+//! The remap: each cartesian cell's dense values from the bin values through the lookup table.
+
+use super::*;
+
+/// `(acc + 0.5) as i32 as f32` (the estimate rounded to whole rays) without the saturating
+/// cast, which compiles to scalar code with branches: below 2^23 by [`floor_f32`], above it
+/// `acc + 0.5` is whole already, and the cast's saturation at `i32::MAX` (2^31 as f32) and its
+/// 0 for NaN are kept. For `acc >= 0` (a sum of products of non-negative weights and factors)
+/// or NaN; a negative `acc` would give 0. Both roundings are computed and one is selected, so
+/// that 8 of them unrolled still vectorise (with a branch, the compiler keeps them scalar).
+#[inline(always)]
+pub(super) fn round_rays(acc: f32) -> f32 {
+    let x = acc + 0.5;
+    let x = if x >= 0.0 { x } else { 0.0 };
+    // The largest f32 below 2^23 keeps `floor_f32` in its range.
+    let small = floor_f32(x.min(8_388_607.5)) as i32 as f32;
+    let large = x.min(2_147_483_648.0);
+    if x < 8_388_608.0 {
+        small
+    } else {
+        large
+    }
+}
+
+/// Remaps the cells from group `first_group` on (cell `first_group * GROUP_CELLS`, for
+/// `observability.len()` cells) from the bin values `values` (after [`add_scan`]) through
+/// `lut` into the two planes' parts.
+pub(crate) fn remap_cells<E: AsRef<[u32]>>(
+    lut: &PolarLut<E>,
+    values: &[f32],
+    first_group: usize,
+    observability: &mut [f32],
+    min_observed: &mut [f32],
+) {
+    let (offsets, order, slots) = lut.parts();
+    let (weights, heights) = values.split_at(values.len() / 2);
+    let groups = observability
+        .chunks_mut(GROUP_CELLS)
+        .zip(min_observed.chunks_mut(GROUP_CELLS));
+    for ((obs, minh), g) in groups.zip(first_group..) {
+        let b = g * BLOCKS_PER_GROUP;
+        let (Some(offsets), Some(order)) = (
+            offsets.get(b..b + BLOCKS_PER_GROUP + 1),
+            order.get(g * ORDER_WORDS..(g + 1) * ORDER_WORDS),
+        ) else {
+            return;
+        };
+        let mut places = [0u8; GROUP_CELLS];
+        for (places, word) in places.as_chunks_mut::<4>().0.iter_mut().zip(order) {
+            *places = word.to_le_bytes();
+        }
+        let group = Group {
+            offsets,
+            places: &places,
+            slots,
+        };
+        group.remap(weights, heights, obs, minh);
+    }
+}
+
+/// One group of the lookup table: its blocks' offsets (one more, the end), every cell's place
+/// in the order of its blocks' lanes, and the table's slots.
+struct Group<'a> {
+    offsets: &'a [u32],
+    places: &'a [u8; GROUP_CELLS],
+    slots: &'a [u32],
+}
+
+impl Group<'_> {
+    /// The group's cells into `obs` and `minh` (its first cells, all of them but in the grid's
+    /// last group) from the bin plane's two halves after the suffix pass.
+    ///
+    /// Every block is gathered lane by lane over its slots, without a branch: the compiler may
+    /// turn the lanes into vector gathers where it judges them faster (for Zen 2, AVX2, it does
+    /// not and keeps scalar loads). The blocks' results go to the planes in the cells' order
+    /// last, so that they are rounded 8 at a time.
+    fn remap(&self, weights: &[f32], heights: &[f32], obs: &mut [f32], minh: &mut [f32]) {
+        // Clamping a bin to the plane keeps the gathers free of bounds checks; only a table of
+        // another configuration (refused before) could hold a bin past the plane.
+        let Some(last) = weights.len().min(heights.len()).checked_sub(1) else {
+            return;
+        };
+        // In u32 (the gathers take 32-bit indices): the bins fit 22 bits.
+        let last = last.min(BIN_MASK as usize) as u32;
+        let mut rays = [0.0f32; GROUP_CELLS];
+        let mut height = [0.0f32; GROUP_CELLS];
+        let results = rays
+            .as_chunks_mut::<BLOCK_CELLS>()
+            .0
+            .iter_mut()
+            .zip(height.as_chunks_mut::<BLOCK_CELLS>().0.iter_mut());
+        for (ends, (rays, height)) in self.offsets.windows(2).zip(results) {
+            let block = self
+                .slots
+                .get(ends[0] as usize..ends[1] as usize)
+                .unwrap_or(&[]);
+            let (block, _) = block.as_chunks::<BLOCK_CELLS>();
+            let mut acc = [0.0f32; BLOCK_CELLS];
+            let mut low = [f32::INFINITY; BLOCK_CELLS];
+            for slot in block {
+                for lane in 0..BLOCK_CELLS {
+                    let p = slot[lane];
+                    // The halves share the index (two gathers where the compiler uses them).
+                    let i = (p & BIN_MASK).min(last) as usize;
+                    let (weight, lowest_height) = (weights[i], heights[i]);
+                    acc[lane] += (p >> BIN_BITS) as f32 * weight;
+                    low[lane] = if lowest_height < low[lane] {
+                        lowest_height
+                    } else {
+                        low[lane]
+                    };
+                }
+            }
+            // The exact layer counts whole rays: round the estimate to one. A cell estimated at
+            // no ray has no observed height either.
+            for lane in 0..BLOCK_CELLS {
+                rays[lane] = round_rays(acc[lane]);
+                height[lane] = if acc[lane] >= 0.5 {
+                    low[lane]
+                } else {
+                    f32::NAN
+                };
+            }
+        }
+        let cells = obs.iter_mut().zip(minh.iter_mut());
+        for ((obs, minh), &place) in cells.zip(self.places.iter()) {
+            *obs = rays[usize::from(place)];
+            *minh = height[usize::from(place)];
+        }
+    }
+}
