@@ -11,10 +11,10 @@ use crate::groundtruth::{GtBuilder, LabelledScan, ScanCache};
 use crate::io::{write_atomic, write_npy_f32, write_npy_u8, ArrayFormat};
 use crate::kitti::Sequence;
 use crate::mapper::{build_lut, Mapper, SharedLut};
+use crate::progress::Progress;
 use crate::report::{histogram, ClassHistogram};
 use anyhow::{bail, Context, Result};
-use gridcore::{LabelMap, Layer, MapperConfig, Mode, CELLS, COLS, LAYER_COUNT, ROWS};
-use indicatif::ProgressBar;
+use gridcore::{Layer, MapperConfig, Mode, CELLS, COLS, LAYER_COUNT, ROWS};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -47,6 +47,91 @@ pub struct DatasetOptions {
     pub shard: Option<(usize, usize)>,
     /// Write arrays as compressed `.npz` instead of `.npy`.
     pub compress: bool,
+}
+
+impl DatasetOptions {
+    /// Options for a dataset of every sequence under `root` into `out`: layers (exact mode,
+    /// heights in the sensor frame) and sparse ground truth as `.npy`, no dense ground truth, no
+    /// PNGs, all cores, one shard, the default label map and maximum range 50 m.
+    pub fn new(root: impl Into<PathBuf>, out: impl Into<PathBuf>) -> Self {
+        Self {
+            root: root.into(),
+            out: out.into(),
+            sequences: None,
+            dense: false,
+            mode: Mode::Exact,
+            height_offset: 0.0,
+            max_range: 50.0,
+            label_config: None,
+            jobs: None,
+            png: false,
+            shard: None,
+            compress: false,
+        }
+    }
+
+    /// Only these sequences (all when `None`).
+    pub fn with_sequences(mut self, sequences: Option<Vec<String>>) -> Self {
+        self.sequences = sequences;
+        self
+    }
+
+    /// Also dense ground truth.
+    pub fn with_dense(mut self, dense: bool) -> Self {
+        self.dense = dense;
+        self
+    }
+
+    /// The layers' mode and height offset \[m\].
+    pub fn with_map(mut self, mode: Mode, height_offset: f32) -> Self {
+        self.mode = mode;
+        self.height_offset = height_offset;
+        self
+    }
+
+    /// The maximum range r \[m\] of dense ground truth.
+    pub fn with_max_range(mut self, metres: f64) -> Self {
+        self.max_range = metres;
+        self
+    }
+
+    /// A SemanticKITTI YAML config whose `learning_map` replaces the default label map.
+    pub fn with_label_config(mut self, path: Option<PathBuf>) -> Self {
+        self.label_config = path;
+        self
+    }
+
+    /// Worker threads (all cores when `None`).
+    pub fn with_jobs(mut self, jobs: Option<usize>) -> Self {
+        self.jobs = jobs;
+        self
+    }
+
+    /// Also PNG renderings.
+    pub fn with_png(mut self, png: bool) -> Self {
+        self.png = png;
+        self
+    }
+
+    /// Shard K of N (see [`check_shard`]).
+    pub fn with_shard(mut self, shard: Option<(usize, usize)>) -> Self {
+        self.shard = shard;
+        self
+    }
+
+    /// Compressed `.npz` arrays instead of `.npy`.
+    pub fn with_compress(mut self, compress: bool) -> Self {
+        self.compress = compress;
+        self
+    }
+}
+
+/// Checks shard `k` of `n`: `1 <= k <= n`.
+pub fn check_shard(k: usize, n: usize) -> Result<(), String> {
+    if n == 0 || k == 0 || k > n {
+        return Err(format!("K must be in 1..=N, got {k}/{n}"));
+    }
+    Ok(())
 }
 
 /// The settings a dataset was generated with; a rerun into the same output must match them.
@@ -163,12 +248,9 @@ struct Worker {
     grid: Vec<u8>,
 }
 
-/// Runs dataset generation; `progress` is set up for the number of scans to compute.
-pub fn run(opts: &DatasetOptions, progress: &dyn Fn(u64) -> ProgressBar) -> Result<DatasetSummary> {
-    let map = match &opts.label_config {
-        Some(p) => crate::labelconfig::read_label_map(p)?,
-        None => LabelMap::default(),
-    };
+/// Runs dataset generation; `progress` hears of every scan computed (stage "scans").
+pub fn run(opts: &DatasetOptions, progress: &dyn Progress) -> Result<DatasetSummary> {
+    let map = crate::labelconfig::label_map(opts.label_config.as_deref())?;
     let settings = Settings {
         tool: format!("semgrid {}", env!("CARGO_PKG_VERSION")),
         mode: opts.mode.name().to_string(),
@@ -208,9 +290,7 @@ pub fn run(opts: &DatasetOptions, progress: &dyn Fn(u64) -> ProgressBar) -> Resu
         .flat_map(|(s, q)| (0..q.scans.len()).map(move |p| (s, p)))
         .collect();
     let (k, n) = opts.shard.unwrap_or((1, 1));
-    if n == 0 || k == 0 || k > n {
-        bail!("--shard {k}/{n}: K must be in 1..=N");
-    }
+    check_shard(k, n).map_err(|e| anyhow::anyhow!("--shard {k}/{n}: {e}"))?;
     let mine = &all[shard_range(all.len(), k - 1, n)];
 
     // Done scans keep their records; the others are computed in chunks of consecutive scans,
@@ -256,42 +336,39 @@ pub fn run(opts: &DatasetOptions, progress: &dyn Fn(u64) -> ProgressBar) -> Resu
     };
     let config = MapperConfig::default().with_height_offset(opts.height_offset);
     let pool = rayon::ThreadPoolBuilder::new().num_threads(jobs).build()?;
-    let pb = progress(todo.len() as u64);
+    progress.start("scans", todo.len() as u64);
     let start = std::time::Instant::now();
-    let computed: Vec<ScanRecord> = pool
-        .install(|| {
-            chunks
-                .par_iter()
-                .map_init(
-                    || -> Result<Worker> {
-                        Ok(Worker {
-                            mapper: Mapper::with_lut(opts.mode, config, lut.clone())?,
-                            gt: GtBuilder::new(map.clone(), opts.max_range)?,
-                            cache: ScanCache::default(),
-                            cache_seq: None,
-                            grid: vec![0u8; CELLS],
-                        })
-                    },
-                    |worker, chunk| -> Result<Vec<ScanRecord>> {
-                        let w = worker.as_mut().map_err(|e| anyhow::anyhow!("{e:#}"))?;
-                        let mut out = Vec::with_capacity(chunk.len());
-                        for &(s, p) in chunk {
-                            if w.cache_seq != Some(s) {
-                                w.cache = ScanCache::default();
-                                w.cache_seq = Some(s);
-                            }
-                            out.push(process(opts, &settings, &seqs[s], p, w)?);
-                            pb.inc(1);
+    let computed = pool.install(|| {
+        chunks
+            .par_iter()
+            .map_init(
+                || -> Result<Worker> {
+                    Ok(Worker {
+                        mapper: Mapper::with_lut(opts.mode, config, lut.clone())?,
+                        gt: GtBuilder::new(map.clone(), opts.max_range)?,
+                        cache: ScanCache::default(),
+                        cache_seq: None,
+                        grid: vec![0u8; CELLS],
+                    })
+                },
+                |worker, chunk| -> Result<Vec<ScanRecord>> {
+                    let w = worker.as_mut().map_err(|e| anyhow::anyhow!("{e:#}"))?;
+                    let mut out = Vec::with_capacity(chunk.len());
+                    for &(s, p) in chunk {
+                        if w.cache_seq != Some(s) {
+                            w.cache = ScanCache::default();
+                            w.cache_seq = Some(s);
                         }
-                        Ok(out)
-                    },
-                )
-                .collect::<Result<Vec<Vec<ScanRecord>>>>()
-        })?
-        .into_iter()
-        .flatten()
-        .collect();
-    pb.finish_and_clear();
+                        out.push(process(opts, &settings, &seqs[s], p, w)?);
+                        progress.step();
+                    }
+                    Ok(out)
+                },
+            )
+            .collect::<Result<Vec<Vec<ScanRecord>>>>()
+    });
+    progress.finish();
+    let computed: Vec<ScanRecord> = computed?.into_iter().flatten().collect();
     let seconds = start.elapsed().as_secs_f64();
     let n_computed = computed.len();
     for r in computed {

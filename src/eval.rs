@@ -80,13 +80,12 @@ pub fn evaluate(
                         )
                     })?;
                     let l = read_layers_f32(&lp)?;
-                    let layers = GridLayers::new(&l)
-                        .map_err(|e| anyhow::anyhow!("{}: {e}", lp.display()))?;
+                    let layers = GridLayers::new(&l).with_context(|| lp.display().to_string())?;
                     m.add_observed(&g, &p, &layers)
                 }
                 None => m.add(&g, &p),
             }
-            .map_err(|e| anyhow::anyhow!("{}: {e}", f.display()))?;
+            .with_context(|| f.display().to_string())?;
             Ok(m)
         })
         .collect::<Result<_>>()?;

@@ -81,7 +81,7 @@ impl GtBuilder {
                 "maximum range must be a positive number of metres, got {max_range}"
             ));
         }
-        let counts = ClassCounts::new_boxed().map_err(|e| anyhow!("class counts: {e}"))?;
+        let counts = ClassCounts::new_boxed().context("class counts")?;
         Ok(Self {
             counts,
             map,
@@ -93,9 +93,8 @@ impl GtBuilder {
     pub fn sparse(&mut self, scan: &LabelledScan, out: &mut [u8]) -> Result<usize> {
         self.counts.clear();
         self.counts
-            .add_points(&scan.points(), &scan.labels, &self.map, None, Select::All)
-            .map_err(|e| anyhow!("{e}"))?;
-        self.counts.encode(out).map_err(|e| anyhow!("{e}"))
+            .add_points(&scan.points(), &scan.labels, &self.map, None, Select::All)?;
+        Ok(self.counts.encode(out)?)
     }
 
     /// Positions (in `seq.scans`) of the scans within `2 r` of scan position `t`.
@@ -147,29 +146,25 @@ impl GtBuilder {
         for &k in &near {
             let scan = cache.get(seq, k)?;
             let iso = isometry(&(to_here * pose(k)));
-            self.counts
-                .add_points(
-                    &scan.points(),
-                    &scan.labels,
-                    &self.map,
-                    Some(&iso),
-                    Select::Static,
-                )
-                .map_err(|e| anyhow!("{e}"))?;
+            self.counts.add_points(
+                &scan.points(),
+                &scan.labels,
+                &self.map,
+                Some(&iso),
+                Select::Static,
+            )?;
         }
-        self.counts.encode(out).map_err(|e| anyhow!("{e}"))?;
+        self.counts.encode(out)?;
         let current = cache.get(seq, t)?;
         self.counts.clear();
-        self.counts
-            .add_points(
-                &current.points(),
-                &current.labels,
-                &self.map,
-                None,
-                Select::Moving,
-            )
-            .map_err(|e| anyhow!("{e}"))?;
-        let moving_cells = self.counts.encode_over(out).map_err(|e| anyhow!("{e}"))?;
+        self.counts.add_points(
+            &current.points(),
+            &current.labels,
+            &self.map,
+            None,
+            Select::Moving,
+        )?;
+        let moving_cells = self.counts.encode_over(out)?;
         let labelled = out
             .iter()
             .take(CELLS)

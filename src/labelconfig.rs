@@ -49,6 +49,14 @@ pub fn read_label_map(path: &Path) -> Result<LabelMap> {
     parse_learning_map(&text, &path.display().to_string())
 }
 
+/// The label map of `config` (a SemanticKITTI YAML file), or the default one.
+pub fn label_map(config: Option<&Path>) -> Result<LabelMap> {
+    match config {
+        Some(p) => read_label_map(p),
+        None => Ok(LabelMap::default()),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -13,6 +13,9 @@ pub mod mapper;
 pub mod pipeline;
 #[cfg(feature = "infer")]
 pub mod predict;
+pub mod progress;
 pub mod render;
 pub mod report;
+#[cfg(feature = "infer")]
+pub mod runtime;
 pub mod simulate;

@@ -6,10 +6,10 @@ use crate::dataset::DatasetOptions;
 use crate::io::read_grid_u8;
 use crate::kitti::Sequence;
 use crate::predict::{predict_dir, PredictOptions};
+use crate::progress::Progress;
 use anyhow::Result;
 use gridcore::ConfusionMatrix;
 use gridinfer::SegmenterOptions;
-use indicatif::ProgressBar;
 use std::path::{Path, PathBuf};
 
 /// What the chain produced.
@@ -34,7 +34,7 @@ pub fn run(
     mut dataset: DatasetOptions,
     out: &Path,
     options: SegmenterOptions,
-    progress: &dyn Fn(u64, &str) -> ProgressBar,
+    progress: &dyn Progress,
 ) -> Result<PipelineSummary> {
     let names = match &dataset.sequences {
         Some(v) => v.clone(),
@@ -47,7 +47,7 @@ pub fn run(
     dataset.dense = seqs.iter().all(|s| s.poses.is_some());
     dataset.sequences = Some(names.clone());
     dataset.out = out.join("dataset");
-    crate::dataset::run(&dataset, &|n| progress(n, "scans"))?;
+    crate::dataset::run(&dataset, progress)?;
     let pred_root = out.join("pred");
     let mut summary = PipelineSummary {
         dataset: dataset.out.clone(),
@@ -65,7 +65,7 @@ pub fn run(
             &pred,
             options.clone(),
             &PredictOptions::default(),
-            &|n| progress(n, "grids"),
+            progress,
         )?;
         for (slot, gt, observed) in [
             (&mut summary.sparse, dir.join("sparse_gt"), None),

@@ -165,3 +165,15 @@ pub fn iou_csv(m: &ConfusionMatrix) -> String {
     );
     s
 }
+
+/// The Sparse and the Dense Eval tables of `(matrix, scans)` where present, one after the
+/// other (empty when both are absent).
+pub fn eval_tables(
+    sparse: Option<&(ConfusionMatrix, usize)>,
+    dense: Option<&(ConfusionMatrix, usize)>,
+) -> String {
+    [("Sparse", sparse), ("Dense", dense)]
+        .into_iter()
+        .filter_map(|(kind, eval)| eval.map(|(m, scans)| iou_table(m, kind, *scans)))
+        .collect()
+}

@@ -11,6 +11,7 @@
 //! seeds give different streets, not one street with other objects.
 
 use crate::io::write_atomic;
+use crate::progress::Progress;
 use anyhow::{Context, Result};
 use nalgebra::{Matrix4, Rotation3, Vector3};
 use rand::{Rng, SeedableRng};
@@ -921,9 +922,9 @@ pub struct SimSummary {
 }
 
 /// Writes sequence `cfg.sequence` of `cfg.scans` scans under `out/sequences/NN/` (velodyne, labels,
-/// poses.txt in the left-camera frame, calib.txt, times.txt), scans in parallel; `progress` is
-/// called once per finished scan.
-pub fn simulate(out: &Path, cfg: &SimConfig, progress: &(dyn Fn() + Sync)) -> Result<SimSummary> {
+/// poses.txt in the left-camera frame, calib.txt, times.txt), scans in parallel; `progress`
+/// hears of every finished scan (stage "simulating").
+pub fn simulate(out: &Path, cfg: &SimConfig, progress: &dyn Progress) -> Result<SimSummary> {
     let seq = out.join("sequences").join(format!("{:02}", cfg.sequence));
     let velo = seq.join("velodyne");
     let labels = seq.join("labels");
@@ -932,6 +933,7 @@ pub fn simulate(out: &Path, cfg: &SimConfig, progress: &(dyn Fn() + Sync)) -> Re
             .with_context(|| format!("{}: cannot create directory", d.display()))?;
     }
     let scene = scene_for(cfg);
+    progress.start("simulating", cfg.scans as u64);
     let points = (0..cfg.scans)
         .into_par_iter()
         .map(|k| -> Result<usize> {
@@ -943,10 +945,12 @@ pub fn simulate(out: &Path, cfg: &SimConfig, progress: &(dyn Fn() + Sync)) -> Re
             write_atomic(&labels.join(format!("{k:06}.label")), |w| {
                 Ok(w.write_all(&labs)?)
             })?;
-            progress();
+            progress.step();
             Ok(pts.len() / 16)
         })
-        .collect::<Result<Vec<_>>>()?;
+        .collect::<Result<Vec<_>>>();
+    progress.finish();
+    let points = points?;
 
     let tr = mat34_to_4(&CALIB_TR);
     let tr_inv = tr.try_inverse().context("calibration Tr is singular")?;

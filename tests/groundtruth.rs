@@ -38,7 +38,7 @@ fn fixture() -> &'static Fixture {
             seed: 12,
             ..Default::default()
         };
-        semgrid::simulate::simulate(dir.path(), &cfg, &|| {}).unwrap();
+        semgrid::simulate::simulate(dir.path(), &cfg, &semgrid::progress::Quiet).unwrap();
         let seq = Sequence::open(dir.path(), "00", true).unwrap();
         let poses = velodyne_poses_from_files(&seq.dir);
         Fixture {

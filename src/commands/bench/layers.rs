@@ -1,0 +1,98 @@
+//! `semgrid bench layers`.
+
+use super::{spread, time_ms};
+use crate::commands::{kitti_points, MapArgs};
+use anyhow::Result;
+use clap::Args;
+use gridcore::StridedPoints;
+use semgrid::mapper::Mapper;
+use std::path::PathBuf;
+
+/// `semgrid bench layers`.
+#[derive(Args)]
+pub struct LayersBench {
+    /// The scan (.bin), or several, computed in turn.
+    #[arg(required = true, num_args = 1..)]
+    scans: Vec<PathBuf>,
+    #[command(flatten)]
+    map: MapArgs,
+    /// Timed repetitions (after one warm-up).
+    #[arg(long, default_value_t = 50)]
+    reps: usize,
+    /// Threads (1-16): 1 is the single-threaded call; N splits the scan into N parts run on
+    /// a pool of N threads.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=16))]
+    threads: u64,
+}
+
+impl LayersBench {
+    /// Times the layers; the last line is the figure.
+    pub fn run(self) -> Result<()> {
+        let threads = self.threads as usize;
+        let bytes = self
+            .scans
+            .iter()
+            .map(|scan| semgrid::io::read_scan_bytes(scan))
+            .collect::<Result<Vec<_>>>()?;
+        let scans = bytes
+            .iter()
+            .zip(&self.scans)
+            .map(|(bytes, scan)| kitti_points(bytes, scan))
+            .collect::<Result<Vec<_>>>()?;
+        let mode = self.map.mode();
+        let mut mapper = Mapper::new(mode, self.map.config())?;
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()?;
+        let compute = |m: &mut Mapper, points: &StridedPoints<'_>| {
+            if threads == 1 {
+                m.compute(points)
+            } else {
+                pool.install(|| m.compute_parallel(points, threads))
+            }
+        };
+        for points in &scans {
+            compute(&mut mapper, points)?;
+        }
+        let mut ms = Vec::with_capacity(self.reps.max(1) * scans.len());
+        for _ in 0..self.reps.max(1) {
+            for points in &scans {
+                let (r, t) = time_ms(|| std::hint::black_box(compute(&mut mapper, points)));
+                r?;
+                ms.push(t);
+            }
+        }
+        println!(
+            "threads: {threads} ({})",
+            if threads == 1 {
+                "the single-threaded call".to_string()
+            } else {
+                format!("the scan in {threads} parts on {threads} rayon threads")
+            }
+        );
+        let (median, min, max) = spread(&mut ms);
+        if let Some(lut_entries) = mapper.lut_entries() {
+            println!("polar lookup table: {lut_entries} entries");
+        }
+        let f = mapper.footprint();
+        println!(
+            "mapper storage: {} bytes (layers {}, scratch {}, polar grid {}, lookup table {}, parts {})",
+            f.total(),
+            f.layers,
+            f.scratch,
+            f.polar_grid,
+            f.lut,
+            f.parts
+        );
+        let total: usize = scans.iter().map(|p| p.len()).sum();
+        if scans.len() > 1 {
+            println!("scans: {} in turn, {total} points", scans.len());
+        }
+        println!(
+            "layers mode={} points={} median_ms={median:.3} min_ms={min:.3} max_ms={max:.3}",
+            mode.name(),
+            (total + scans.len() / 2) / scans.len(),
+        );
+        Ok(())
+    }
+}

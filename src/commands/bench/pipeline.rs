@@ -1,0 +1,70 @@
+//! `semgrid bench pipeline`.
+
+use super::{spread, time_ms};
+use crate::commands::{kitti_points, MapArgs, ProviderArgs};
+use anyhow::Result;
+use clap::Args;
+use semgrid::mapper::Mapper;
+use std::path::PathBuf;
+
+/// `semgrid bench pipeline`.
+#[derive(Args)]
+pub struct PipelineBench {
+    /// The scan (.bin).
+    scan: PathBuf,
+    /// The model (.onnx).
+    model: PathBuf,
+    #[command(flatten)]
+    map: MapArgs,
+    #[command(flatten)]
+    gpu: ProviderArgs,
+    /// Timed repetitions (after one warm-up).
+    #[arg(long, default_value_t = 10)]
+    reps: usize,
+}
+
+impl PipelineBench {
+    /// Times every stage; the last line is the figure.
+    pub fn run(self) -> Result<()> {
+        let bytes = semgrid::io::read_scan_bytes(&self.scan)?;
+        let points = kitti_points(&bytes, &self.scan)?;
+        let mut mapper = Mapper::new(self.map.mode(), self.map.config())?;
+        let mut seg = gridinfer::Segmenter::try_new(&self.model, self.gpu.options()?)?;
+        let mut logits = vec![0f32; gridcore::CLASSES * gridcore::CELLS];
+        let mut grid = vec![0u8; gridcore::CELLS];
+        // The argmax is timed on a copy of the logits (taken once), the run without that copy.
+        mapper.compute(&points)?;
+        seg.logits(&mapper.layers(), &mut logits)?;
+        let mut stages: [Vec<f64>; 4] = Default::default();
+        for rep in 0..=self.reps.max(1) {
+            let (r, layers_ms) = time_ms(|| mapper.compute(&points));
+            r?;
+            let (r, norm_ms) = time_ms(|| seg.prepare(&mapper.layers()));
+            r?;
+            let (r, run_ms) = time_ms(|| seg.run_prepared(|_| ()));
+            r?;
+            let (_, argmax_ms) = time_ms(|| gridinfer::argmax(&logits, &mut grid));
+            if rep > 0 {
+                for (s, v) in stages
+                    .iter_mut()
+                    .zip([layers_ms, norm_ms, run_ms, argmax_ms])
+                {
+                    s.push(v);
+                }
+            }
+        }
+        let med: Vec<f64> = stages.iter_mut().map(|s| spread(s).0).collect();
+        println!(
+            "pipeline model={} provider={} points={} layers_ms={:.3} normalise_ms={:.3} run_ms={:.3} argmax_ms={:.3} total_ms={:.3}",
+            semgrid::pipeline::model_name(&self.model),
+            seg.provider().name(),
+            points.len(),
+            med[0],
+            med[1],
+            med[2],
+            med[3],
+            med.iter().sum::<f64>()
+        );
+        Ok(())
+    }
+}
