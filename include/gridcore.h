@@ -149,8 +149,8 @@ enum gridcore_status
    */
   GRIDCORE_STATUS_CONTRACT = 9,
   /*
-   ONNX Runtime could not be found, fetched or loaded, or is older than 1.31 (segmenter;
-   detail as above).
+   ONNX Runtime could not be found (`ORT_DYLIB_PATH`) or loaded, or is older than 1.31
+   (segmenter; detail as above).
    */
   GRIDCORE_STATUS_RUNTIME = 10,
   /*
@@ -425,12 +425,13 @@ gridcore_status gridcore_last_error_message(char *buf, size_t len, size_t *out_n
 #if defined(GRIDCORE_INFER)
 /*
  Loads the model at `model_path` (a NUL-terminated UTF-8 path) and checks it against the model
- contract, version 1, in ONNX Runtime 1.31 (from `ORT_DYLIB_PATH`, else fetched once from
- PyPI into the build's cache). `provider` is a `GRIDCORE_PROVIDER_*`, `device_id` the GPU,
- `intra_threads` ONNX Runtime's threads (0: all cores), `flags` 0 or
- `GRIDCORE_SEGMENTER_REQUIRE_GPU`, `tensorrt_cache` a folder for TensorRT's engines or NULL.
- A file that breaks the contract is `GRIDCORE_STATUS_CONTRACT`; every failure leaves its
- detail for `gridcore_last_error_message`. On success `*out` holds the handle; free it with
+ contract, version 1, in ONNX Runtime 1.31 from `ORT_DYLIB_PATH` (the library fetches
+ nothing: `semgrid` fetches the onnxruntime wheel's library once, or bring your own).
+ `provider` is a `GRIDCORE_PROVIDER_*`, `device_id` the GPU, `intra_threads` ONNX Runtime's
+ threads (0: all cores), `flags` 0 or `GRIDCORE_SEGMENTER_REQUIRE_GPU`, `tensorrt_cache` a
+ folder for TensorRT's engines or NULL. A file that breaks the contract is
+ `GRIDCORE_STATUS_CONTRACT`; every failure leaves its detail for
+ `gridcore_last_error_message`. On success `*out` holds the handle; free it with
  `gridcore_segmenter_free`.
 
  # Safety

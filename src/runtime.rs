@@ -1,9 +1,53 @@
-//! ONNX Runtime for the command line (placeholder while the CLI moves; replaced next).
+//! ONNX Runtime for the command line: `ORT_DYLIB_PATH` where set, else the library that
+//! gridinfer's `fetch` puts into semgrid's machine-level cache on first use (said on screen,
+//! once). gridinfer itself never fetches; this is where the CLI (and the project's tests) get
+//! the library from.
 
-use anyhow::Result;
+use anyhow::{Context, Result};
+use gridinfer::runtime::{default_cache_dir, fetch, LIBRARY_FILE, ORT_VERSION};
 use gridinfer::SegmenterOptions;
+use std::path::PathBuf;
 
-/// Segmenter options with ONNX Runtime found.
+/// The ONNX Runtime library the CLI uses: `ORT_DYLIB_PATH` when set (checked by gridinfer when
+/// it loads), else `LIBRARY_FILE` in [`default_cache_dir`], fetched there first when missing.
+pub fn library() -> Result<PathBuf> {
+    if let Some(p) = std::env::var_os("ORT_DYLIB_PATH").filter(|p| !p.is_empty()) {
+        return Ok(PathBuf::from(p));
+    }
+    let cache = default_cache_dir().context(
+        "no folder for ONNX Runtime: set SEMGRID_ORT_CACHE (or HOME), or ORT_DYLIB_PATH",
+    )?;
+    if !cache.join(LIBRARY_FILE).is_file() {
+        eprintln!(
+            "semgrid: fetching ONNX Runtime {ORT_VERSION} (the onnxruntime wheel from PyPI, ~24 MB) into {} with pip; once, later runs reuse it (set ORT_DYLIB_PATH to use your own)",
+            cache.display()
+        );
+    }
+    Ok(fetch(&cache)?)
+}
+
+/// Segmenter options that load [`library`].
 pub fn segmenter_options() -> Result<SegmenterOptions> {
-    Ok(SegmenterOptions::default())
+    Ok(SegmenterOptions::default().with_runtime_library(library()?))
+}
+
+/// Sends log warnings (gridinfer's fallback from a GPU provider to the CPU) to stderr as
+/// `TARGET: warning: MESSAGE`; a no-op when a logger is already installed.
+pub fn log_warnings_to_stderr() {
+    struct Stderr;
+    impl log::Log for Stderr {
+        fn enabled(&self, m: &log::Metadata<'_>) -> bool {
+            m.level() <= log::Level::Warn
+        }
+        fn log(&self, r: &log::Record<'_>) {
+            if self.enabled(r.metadata()) {
+                eprintln!("{}: warning: {}", r.target(), r.args());
+            }
+        }
+        fn flush(&self) {}
+    }
+    static LOGGER: Stderr = Stderr;
+    if log::set_logger(&LOGGER).is_ok() {
+        log::set_max_level(log::LevelFilter::Warn);
+    }
 }

@@ -35,6 +35,14 @@ fn target_dir() -> PathBuf {
     std::env::var_os("CARGO_TARGET_DIR").map_or_else(|| root().join("target"), PathBuf::from)
 }
 
+/// `c` with `ORT_DYLIB_PATH` set for the C ABI's segmenter (which fetches nothing itself): the
+/// ONNX Runtime that semgrid uses.
+fn with_runtime(c: &mut Command) -> &mut Command {
+    #[cfg(feature = "infer")]
+    c.env("ORT_DYLIB_PATH", semgrid::runtime::library().unwrap());
+    c
+}
+
 fn have(tool: &str) -> bool {
     Command::new(tool)
         .arg("--version")
@@ -188,7 +196,7 @@ fn same_layers(out_dir: &Path, expected: &Path) {
 fn bad_input_returns_status_codes_under_asan_and_ubsan() {
     let Some(b) = built() else { return };
     let out = run(
-        Command::new(b.asan.join("bad_input")).arg(root().join("models")),
+        with_runtime(&mut Command::new(b.asan.join("bad_input"))).arg(root().join("models")),
         "bad_input (ASan + UBSan)",
     );
     assert!(out.contains(" passed, 0 failed"), "{out}");
@@ -228,7 +236,7 @@ fn segment_equals_semgrid_predict_under_asan() {
     let (pred, probs, _) = predicted(b);
     let out = tempfile::tempdir().unwrap();
     let text = run(
-        Command::new(b.asan.join("segment"))
+        with_runtime(&mut Command::new(b.asan.join("segment")))
             .arg(root().join("models/demo-m3l-ido.onnx"))
             .arg(&b.scan)
             .arg(out.path())
@@ -622,7 +630,8 @@ fn ros1_node_publishes_the_layers_and_the_predicted_grid_of_each_cloud() {
         .port();
     let home = tempfile::tempdir().unwrap();
     let env = |c: &mut Command| {
-        c.env("ROS_MASTER_URI", format!("http://127.0.0.1:{port}"))
+        with_runtime(c)
+            .env("ROS_MASTER_URI", format!("http://127.0.0.1:{port}"))
             .env("ROS_HOME", home.path())
             .env("ROS_LOG_DIR", home.path().join("log"))
             .env("ROS_IP", "127.0.0.1")

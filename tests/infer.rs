@@ -1,9 +1,10 @@
 //! Inference in Rust (gridinfer, `semgrid predict`) against the training package's `predict`
 //! (onnxruntime in Python) on the same layers and model, and the contract's refusals.
 //!
-//! Needs ONNX Runtime (fetched from PyPI into `target/onnxruntime` on first use) and, for the
-//! parity test, the training environment (`bash train/setup.sh`): where that is missing the
-//! test prints a notice naming the setup command, and under `CI=true` it fails instead.
+//! Needs ONNX Runtime (fetched from PyPI into semgrid's cache on first use, see
+//! `semgrid::runtime`) and, for the parity test, the training environment (`bash
+//! train/setup.sh`): where that is missing the test prints a notice naming the setup command,
+//! and under `CI=true` it fails instead.
 #![cfg(feature = "infer")]
 
 #[path = "common/process.rs"]
@@ -15,6 +16,11 @@ use process::run;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::Command;
+
+/// Segmenter options with the ONNX Runtime the CLI uses.
+fn options() -> SegmenterOptions {
+    semgrid::runtime::segmenter_options().unwrap()
+}
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -130,7 +136,7 @@ fn predictions_and_logits_equal_the_training_packages() {
     assert_eq!(shape, [12, 501, 1001]);
     let (_, values) = read_npy::<f32>(&first);
     let view = GridLayers::new(&values).unwrap();
-    let mut seg = Segmenter::try_new(&model, SegmenterOptions::default()).unwrap();
+    let mut seg = Segmenter::try_new(&model, options()).unwrap();
     let mut got = vec![0f32; CLASSES * CELLS];
     seg.logits(&view, &mut got).unwrap();
     let worst = got
@@ -308,7 +314,7 @@ fn files_that_break_the_contract_are_refused_naming_what_is_wrong() {
     for (file, want) in BROKEN {
         let path = dir.join(file);
         assert!(path.is_file(), "{} is missing", path.display());
-        match Segmenter::try_new(&path, SegmenterOptions::default()) {
+        match Segmenter::try_new(&path, options()) {
             Err(Error::Contract(msg)) => {
                 assert!(msg.contains(want), "{file}: {msg:?} does not say {want:?}")
             }
@@ -316,11 +322,11 @@ fn files_that_break_the_contract_are_refused_naming_what_is_wrong() {
             Ok(_) => panic!("{file}: accepted"),
         }
     }
-    let missing = Segmenter::try_new(&dir.join("no-such.onnx"), SegmenterOptions::default());
+    let missing = Segmenter::try_new(&dir.join("no-such.onnx"), options());
     assert!(matches!(missing, Err(Error::Model(m)) if m.contains("no such file")));
     let not_onnx = t_file(b"not a model");
     assert!(matches!(
-        Segmenter::try_new(not_onnx.path(), SegmenterOptions::default()),
+        Segmenter::try_new(not_onnx.path(), options()),
         Err(Error::Model(_))
     ));
 }

@@ -95,12 +95,13 @@ pub unsafe extern "C" fn gridcore_last_error_message(
 }
 
 /// Loads the model at `model_path` (a NUL-terminated UTF-8 path) and checks it against the model
-/// contract, version 1, in ONNX Runtime 1.31 (from `ORT_DYLIB_PATH`, else fetched once from
-/// PyPI into the build's cache). `provider` is a `GRIDCORE_PROVIDER_*`, `device_id` the GPU,
-/// `intra_threads` ONNX Runtime's threads (0: all cores), `flags` 0 or
-/// `GRIDCORE_SEGMENTER_REQUIRE_GPU`, `tensorrt_cache` a folder for TensorRT's engines or NULL.
-/// A file that breaks the contract is `GRIDCORE_STATUS_CONTRACT`; every failure leaves its
-/// detail for `gridcore_last_error_message`. On success `*out` holds the handle; free it with
+/// contract, version 1, in ONNX Runtime 1.31 from `ORT_DYLIB_PATH` (the library fetches
+/// nothing: `semgrid` fetches the onnxruntime wheel's library once, or bring your own).
+/// `provider` is a `GRIDCORE_PROVIDER_*`, `device_id` the GPU, `intra_threads` ONNX Runtime's
+/// threads (0: all cores), `flags` 0 or `GRIDCORE_SEGMENTER_REQUIRE_GPU`, `tensorrt_cache` a
+/// folder for TensorRT's engines or NULL. A file that breaks the contract is
+/// `GRIDCORE_STATUS_CONTRACT`; every failure leaves its detail for
+/// `gridcore_last_error_message`. On success `*out` holds the handle; free it with
 /// `gridcore_segmenter_free`.
 ///
 /// # Safety
@@ -142,6 +143,7 @@ pub unsafe extern "C" fn gridcore_segmenter_new(
             (Err(s), _) | (_, Err(s)) => return s,
             (Ok(None), _) => return gridcore_status::NullParameter,
         };
+        warnings_to_stderr();
         let mut options = SegmenterOptions::default()
             .with_provider(provider)
             .with_device_id(device_id)
@@ -322,4 +324,25 @@ pub unsafe extern "C" fn gridcore_segmenter_segment_layers(
         let result = lock(&seg).segment_batch(&views, classes, probabilities);
         result.map_or_else(failed, |()| gridcore_status::Ok)
     })
+}
+
+/// gridinfer's warnings (a GPU provider falling back to the CPU) on stderr, as
+/// `gridinfer: warning: ...`, unless the host program has installed a `log` logger of its own.
+fn warnings_to_stderr() {
+    struct Stderr;
+    impl log::Log for Stderr {
+        fn enabled(&self, m: &log::Metadata<'_>) -> bool {
+            m.level() <= log::Level::Warn
+        }
+        fn log(&self, r: &log::Record<'_>) {
+            if self.enabled(r.metadata()) {
+                eprintln!("{}: warning: {}", r.target(), r.args());
+            }
+        }
+        fn flush(&self) {}
+    }
+    static LOGGER: Stderr = Stderr;
+    if log::set_logger(&LOGGER).is_ok() {
+        log::set_max_level(log::LevelFilter::Warn);
+    }
 }

@@ -28,8 +28,8 @@ pub enum gridcore_status {
     Model = 8,
     /// The model breaks the model contract, version 1 (segmenter; detail as above).
     Contract = 9,
-    /// ONNX Runtime could not be found, fetched or loaded, or is older than 1.31 (segmenter;
-    /// detail as above).
+    /// ONNX Runtime could not be found (`ORT_DYLIB_PATH`) or loaded, or is older than 1.31
+    /// (segmenter; detail as above).
     Runtime = 10,
     /// The execution provider asked for is not in this build or this ONNX Runtime, and
     /// `GRIDCORE_SEGMENTER_REQUIRE_GPU` forbids the CPU fallback (segmenter; detail as above).

@@ -13,17 +13,24 @@
 //! # }
 //! ```
 //!
-//! ONNX Runtime is loaded at run time from `ORT_DYLIB_PATH` or from the onnxruntime wheel on
-//! PyPI, fetched once into a project-local cache ([`runtime`]).
+//! ONNX Runtime is loaded at run time from `ORT_DYLIB_PATH` or a path the options name; this
+//! crate fetches nothing unless asked ([`runtime`], feature `fetch`), and its one warning (a GPU
+//! provider falling back to the CPU) goes through the `log` facade.
 //!
 //! Minimum supported Rust version: 1.88.
 
+// The kernel macro first: the segmenter uses it too.
+#[macro_use]
+mod kernels;
 pub mod contract;
+mod providers;
 pub mod runtime;
 mod segmenter;
 
 pub use contract::{Contract, Normalisation};
-pub use segmenter::{argmax, softmax, Provider, Segmenter, SegmenterOptions};
+pub use kernels::{argmax, softmax};
+pub use providers::Provider;
+pub use segmenter::{Segmenter, SegmenterOptions};
 
 /// What went wrong.
 #[derive(Debug, thiserror::Error)]

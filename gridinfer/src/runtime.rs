@@ -1,16 +1,18 @@
-//! Finding, fetching and starting ONNX Runtime.
+//! Finding and starting ONNX Runtime.
 //!
-//! gridinfer loads ONNX Runtime's shared library at run time (ort's `load-dynamic`), from, in
-//! this order:
-//! 1. `ORT_DYLIB_PATH`, when set (a user's own ONNX Runtime, e.g. a GPU build);
-//! 2. the project-local cache `target/onnxruntime/1.31.1/` (or `SEMGRID_ORT_CACHE`), where
-//!    the first run puts `libonnxruntime.so.1.31.1` from the PyPI wheel `onnxruntime==1.31.1`,
-//!    fetched with `python3 -m pip download` (`SEMGRID_PYTHON` names another Python; without
-//!    pip, a venv in the cache provides it) and unpacked here (said on screen, once).
+//! gridinfer loads ONNX Runtime's shared library at run time (ort's `load-dynamic`), once per
+//! process, from the first of:
+//! 1. [`SegmenterOptions::with_runtime_library`](crate::SegmenterOptions::with_runtime_library)
+//!    of the first segmenter made;
+//! 2. `ORT_DYLIB_PATH`.
 //!
-//! Offline: download the wheel on another machine (`pip download onnxruntime==1.31.1
-//! --no-deps --only-binary=:all:`), take `onnxruntime/capi/libonnxruntime.so.1.31.1` out of it
-//! (a wheel is a zip file) and point `ORT_DYLIB_PATH` at it, or put it into the cache folder.
+//! It never fetches anything by itself. With the non-default feature `fetch`, [`fetch`] puts
+//! `libonnxruntime.so.1.31.1` from the PyPI wheel `onnxruntime==1.31.1` into a folder the
+//! caller names ([`default_cache_dir`] is the one the `semgrid` CLI uses), with
+//! `python3 -m pip download`: the CLI calls it on first use and says so. Offline: download the
+//! wheel elsewhere (`pip download onnxruntime==1.31.1 --no-deps --only-binary=:all:`), take
+//! `onnxruntime/capi/libonnxruntime.so.1.31.1` out of it (a wheel is a zip file) and point
+//! `ORT_DYLIB_PATH` at it.
 //!
 //! The library's version is read before ort uses it: ort's API level 31 needs ONNX Runtime
 //! 1.31 or newer, and an older library is an error naming both versions, not a panic.
@@ -26,56 +28,73 @@ pub const ORT_MIN_VERSION: (u32, u32) = (1, 31);
 /// The shared library's file name inside the wheel and in the cache.
 const LIB_NAME: &str = "libonnxruntime.so.1.31.1";
 /// Its path inside the wheel.
+#[cfg(feature = "fetch")]
 const WHEEL_LIB: &str = "onnxruntime/capi/libonnxruntime.so.1.31.1";
 
-/// Where the fetched library is kept: `SEMGRID_ORT_CACHE`, else `target/onnxruntime/1.31.1`
-/// of this checkout.
-pub fn cache_dir() -> PathBuf {
-    match std::env::var_os("SEMGRID_ORT_CACHE") {
-        Some(p) if !p.is_empty() => PathBuf::from(p),
-        _ => {
-            let crate_dir = Path::new(env!("CARGO_MANIFEST_DIR"));
-            crate_dir
-                .parent()
-                .unwrap_or(crate_dir)
-                .join("target/onnxruntime")
-                .join(ORT_VERSION)
-        }
+/// The file name of the shared library in the onnxruntime wheel (and in a fetch's folder).
+pub const LIBRARY_FILE: &str = LIB_NAME;
+
+/// The ONNX Runtime library to load: `explicit`, else `ORT_DYLIB_PATH`.
+fn library_path(explicit: Option<&Path>) -> Result<PathBuf, Error> {
+    let (p, what) = match explicit {
+        Some(p) => (p.to_path_buf(), "the runtime library"),
+        None => match std::env::var_os("ORT_DYLIB_PATH").filter(|p| !p.is_empty()) {
+            Some(p) => (PathBuf::from(p), "ORT_DYLIB_PATH"),
+            None => {
+                return Err(Error::Runtime(format!(
+                    "no ONNX Runtime: set ORT_DYLIB_PATH to an ONNX Runtime {ORT_VERSION} shared library ({LIB_NAME} from the onnxruntime wheel on PyPI; the semgrid CLI fetches it on first use)"
+                )))
+            }
+        },
+    };
+    if !p.is_file() {
+        return Err(Error::Runtime(format!(
+            "{what} {}: no such file",
+            p.display()
+        )));
     }
+    Ok(p)
 }
 
-/// The ONNX Runtime library to load: `ORT_DYLIB_PATH`, else the cached one, fetched first when
-/// missing.
-pub fn library_path() -> Result<PathBuf, Error> {
-    if let Some(p) = std::env::var_os("ORT_DYLIB_PATH").filter(|p| !p.is_empty()) {
-        let p = PathBuf::from(p);
-        if !p.is_file() {
-            return Err(Error::Runtime(format!(
-                "ORT_DYLIB_PATH={}: no such file",
-                p.display()
-            )));
-        }
-        return Ok(p);
+/// The folder the `semgrid` CLI keeps the fetched library in: `SEMGRID_ORT_CACHE`, else
+/// `$XDG_CACHE_HOME/semgrid/onnxruntime/1.31.1`, else `~/.cache/semgrid/onnxruntime/1.31.1`
+/// (a machine-level cache, as the training environment's). Read from the environment when
+/// called; `None` without any of these variables.
+#[cfg(feature = "fetch")]
+pub fn default_cache_dir() -> Option<PathBuf> {
+    let var = |name: &str| {
+        std::env::var_os(name)
+            .filter(|v| !v.is_empty())
+            .map(PathBuf::from)
+    };
+    if let Some(p) = var("SEMGRID_ORT_CACHE") {
+        return Some(p);
     }
-    let lib = cache_dir().join(LIB_NAME);
+    let base = var("XDG_CACHE_HOME").or_else(|| var("HOME").map(|h| h.join(".cache")))?;
+    Some(base.join("semgrid/onnxruntime").join(ORT_VERSION))
+}
+
+/// The library in `cache` (fetched there first when missing): the onnxruntime wheel from PyPI,
+/// downloaded with pip and unpacked; the library is renamed into place whole, so concurrent or
+/// killed fetches leave no half library. Prints nothing (pip runs quietly).
+#[cfg(feature = "fetch")]
+pub fn fetch(cache: &Path) -> Result<PathBuf, Error> {
+    let lib = cache.join(LIB_NAME);
     if !lib.is_file() {
-        fetch(&cache_dir())?;
+        fetch_into(cache)?;
     }
     Ok(lib)
 }
 
 /// Fetches the onnxruntime wheel from PyPI with pip and unpacks its shared library into
 /// `cache`.
-fn fetch(cache: &Path) -> Result<(), Error> {
+#[cfg(feature = "fetch")]
+fn fetch_into(cache: &Path) -> Result<(), Error> {
     if !cfg!(all(target_os = "linux", target_arch = "x86_64")) {
         return Err(Error::Runtime(format!(
             "no ONNX Runtime found, and fetching it is only set up for Linux x86_64: set ORT_DYLIB_PATH to an ONNX Runtime {ORT_VERSION} shared library"
         )));
     }
-    eprintln!(
-        "gridinfer: fetching ONNX Runtime {ORT_VERSION} (the onnxruntime wheel from PyPI, ~24 MB) into {} with pip; once, later runs reuse it (set ORT_DYLIB_PATH to use your own)",
-        cache.display()
-    );
     let io = |what: &str, e: std::io::Error| Error::Runtime(format!("{what}: {e}"));
     std::fs::create_dir_all(cache).map_err(|e| io(&cache.display().to_string(), e))?;
     let download = cache.join(format!(".download-{}", std::process::id()));
@@ -125,6 +144,7 @@ fn fetch(cache: &Path) -> Result<(), Error> {
 /// A Python that has pip: `SEMGRID_PYTHON` or `python3`, else (Debian's python3 comes without
 /// pip) a virtual environment made in the cache with `python3 -m venv`, whose pip comes with
 /// Python itself (ensurepip).
+#[cfg(feature = "fetch")]
 fn pip_python(cache: &Path) -> Result<PathBuf, Error> {
     let python =
         PathBuf::from(std::env::var_os("SEMGRID_PYTHON").unwrap_or_else(|| "python3".into()));
@@ -156,6 +176,7 @@ fn pip_python(cache: &Path) -> Result<PathBuf, Error> {
 
 /// Copies `member` of the zip file `wheel` to `dest`, through a temporary file renamed into
 /// place (a killed fetch leaves no half library behind).
+#[cfg(feature = "fetch")]
 fn unpack(wheel: &Path, member: &str, dest: &Path) -> Result<(), Error> {
     let e = |what: String| Error::Runtime(format!("{}: {what}", wheel.display()));
     let file = std::fs::File::open(wheel).map_err(|x| e(x.to_string()))?;
@@ -213,16 +234,17 @@ pub(crate) struct Runtime {
     pub(crate) version: String,
 }
 
-/// Loads ONNX Runtime once (later calls return the same, or the same error).
-pub(crate) fn runtime() -> Result<&'static Runtime, Error> {
+/// Loads ONNX Runtime once, from `explicit` or `ORT_DYLIB_PATH` (later calls return the same,
+/// or the same error, whatever they name).
+pub(crate) fn runtime(explicit: Option<&Path>) -> Result<&'static Runtime, Error> {
     static RT: OnceLock<Result<Runtime, String>> = OnceLock::new();
     RT.get_or_init(|| {
         let start = || -> Result<Runtime, Error> {
-            let library = library_path()?;
+            let library = library_path(explicit)?;
             let version = library_version(&library)?;
             if !new_enough(&version) {
                 return Err(Error::Runtime(format!(
-                    "{} is ONNX Runtime {version}; gridinfer needs {}.{} or newer (built against {ORT_VERSION}); unset ORT_DYLIB_PATH to use the fetched {ORT_VERSION}",
+                    "{} is ONNX Runtime {version}; gridinfer needs {}.{} or newer (built against {ORT_VERSION}); use ONNX Runtime {ORT_VERSION} (the onnxruntime wheel on PyPI)",
                     library.display(),
                     ORT_MIN_VERSION.0,
                     ORT_MIN_VERSION.1
@@ -244,9 +266,10 @@ pub(crate) fn runtime() -> Result<&'static Runtime, Error> {
     .map_err(|e| Error::Runtime(e.clone()))
 }
 
-/// The ONNX Runtime this process uses: its library path and version (loading it first).
+/// The ONNX Runtime this process uses: its library path and version (loading it first, from
+/// `ORT_DYLIB_PATH`, when no segmenter has yet).
 pub fn loaded() -> Result<(PathBuf, String), Error> {
-    let rt = runtime()?;
+    let rt = runtime(None)?;
     Ok((rt.library.clone(), rt.version.clone()))
 }
 

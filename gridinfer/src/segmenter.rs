@@ -1,6 +1,8 @@
 //! The segmenter: a contract-v1 model in an ONNX Runtime session, fed gridcore's layers.
 
 use crate::contract::{self, Contract, Port};
+use crate::kernels::{argmax_cells, softmax};
+use crate::providers::{choose_provider, Provider};
 use crate::runtime::runtime;
 use crate::Error;
 use gridcore::{GridLayers, CELLS, CLASSES};
@@ -8,83 +10,8 @@ use ort::session::{RunOptions, Session};
 use ort::value::{Tensor, TensorRef, ValueType};
 use std::path::Path;
 
-/// Defines a function whose body is compiled twice: as the build targets (for any x86-64: SSE2)
-/// and for AVX2, which runs where this CPU has it (checked at run time; the check is one cached
-/// load). The loops below vectorise only with AVX2's blends, gathers and wider registers: the
-/// argmax took 14 ms for SSE2 and 1.5 ms for AVX2 on the development VM. Both versions are the
-/// same Rust code and give the same bits (no fused multiply-add or reassociation is enabled,
-/// only wider vectors of the same operations).
-/// `fn name / generic (args) body` defines `generic` (the body, for the build's target) and
-/// `name`, which runs the AVX2 version where it can.
-macro_rules! kernel {
-    ($(#[$m:meta])* fn $name:ident / $generic:ident($($a:ident: $t:ty),*) $body:block) => {
-        #[inline(always)]
-        fn $generic($($a: $t),*) $body
-
-        $(#[$m])*
-        fn $name($($a: $t),*) {
-            #[cfg(target_arch = "x86_64")]
-            #[target_feature(enable = "avx2")]
-            fn avx2($($a: $t),*) {
-                $generic($($a),*)
-            }
-            #[cfg(target_arch = "x86_64")]
-            if std::arch::is_x86_feature_detected!("avx2") {
-                // SAFETY: `avx2` requires only that this CPU has AVX2, checked just above.
-                return unsafe { avx2($($a),*) };
-            }
-            $generic($($a),*)
-        }
-    };
-}
-
 /// Whole counts up to this (exclusive) are looked up in a `log1p` channel (256 KB per channel).
 const COUNT_TABLE: usize = 1 << 16;
-
-/// Where the model runs.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-#[non_exhaustive]
-pub enum Provider {
-    /// ONNX Runtime's CPU execution provider.
-    Cpu,
-    /// NVIDIA CUDA (feature `cuda`, and an ONNX Runtime built with it: the `onnxruntime-gpu`
-    /// wheel and the CUDA libraries).
-    Cuda,
-    /// NVIDIA TensorRT (feature `tensorrt`), with CUDA and the CPU behind it.
-    TensorRt,
-    /// The best this build and this ONNX Runtime offer (TensorRT, CUDA, CPU, in that order).
-    Auto,
-}
-
-impl Provider {
-    /// `cpu`, `cuda`, `tensorrt` or `auto`.
-    pub fn name(self) -> &'static str {
-        match self {
-            Provider::Cpu => "cpu",
-            Provider::Cuda => "cuda",
-            Provider::TensorRt => "tensorrt",
-            Provider::Auto => "auto",
-        }
-    }
-}
-
-impl std::str::FromStr for Provider {
-    type Err = Error;
-    fn from_str(s: &str) -> Result<Self, Error> {
-        match s {
-            "cpu" => Ok(Provider::Cpu),
-            "auto" => Ok(Provider::Auto),
-            "cuda" if cfg!(feature = "cuda") => Ok(Provider::Cuda),
-            "tensorrt" if cfg!(feature = "tensorrt") => Ok(Provider::TensorRt),
-            "cuda" | "tensorrt" => Err(Error::Provider(format!(
-                "{s}: this build has no {s} support (build with the `{s}` feature); use cpu or auto"
-            ))),
-            _ => Err(Error::Provider(format!(
-                "{s}: unknown execution provider (cpu, cuda, tensorrt, auto)"
-            ))),
-        }
-    }
-}
 
 /// Settings of a [`Segmenter`].
 #[derive(Clone, Debug)]
@@ -101,6 +28,10 @@ pub struct SegmenterOptions {
     pub require_gpu: bool,
     /// Where TensorRT keeps its built engines between runs (default: none, rebuilt each time).
     pub tensorrt_cache: Option<std::path::PathBuf>,
+    /// The ONNX Runtime shared library to load (default: none, `ORT_DYLIB_PATH`). ONNX Runtime
+    /// is loaded once per process, by the first segmenter made: later ones use that library
+    /// whatever they name.
+    pub runtime_library: Option<std::path::PathBuf>,
 }
 
 impl Default for SegmenterOptions {
@@ -111,6 +42,7 @@ impl Default for SegmenterOptions {
             device_id: 0,
             require_gpu: false,
             tensorrt_cache: None,
+            runtime_library: None,
         }
     }
 }
@@ -145,108 +77,13 @@ impl SegmenterOptions {
         self.tensorrt_cache = Some(dir.into());
         self
     }
-}
 
-type Builder = ort::session::builder::SessionBuilder;
-
-/// What registering a GPU provider came to; each gives the builder back.
-#[cfg_attr(
-    not(any(feature = "cuda", feature = "tensorrt")),
-    allow(dead_code) // without a GPU feature nothing registers
-)]
-enum Registered {
-    /// The provider is set up.
-    Yes(Builder),
-    /// This build or this ONNX Runtime lacks it.
-    Missing(Builder),
-    /// ONNX Runtime refused it (e.g. CUDA libraries missing), for this reason.
-    Failed(String, Builder),
-}
-
-/// Registers the GPU provider `p` (Cuda or TensorRt) on `builder`.
-#[allow(unused_variables, unused_mut)]
-fn register_gpu(p: Provider, options: &SegmenterOptions, builder: Builder) -> Registered {
-    #[cfg(any(feature = "cuda", feature = "tensorrt"))]
-    use ort::ep::ExecutionProvider;
-    match p {
-        #[cfg(feature = "cuda")]
-        Provider::Cuda => {
-            if !ort::ep::CUDA::is_available().unwrap_or(false) {
-                return Registered::Missing(builder);
-            }
-            let ep = ort::ep::CUDA::default()
-                .with_device_id(options.device_id)
-                .build()
-                .error_on_failure();
-            match builder.with_execution_providers([ep]) {
-                Ok(b) => Registered::Yes(b),
-                Err(e) => Registered::Failed(e.to_string(), e.recover()),
-            }
-        }
-        #[cfg(feature = "tensorrt")]
-        Provider::TensorRt => {
-            if !ort::ep::TensorRT::is_available().unwrap_or(false) {
-                return Registered::Missing(builder);
-            }
-            let mut trt = ort::ep::TensorRT::default().with_device_id(options.device_id);
-            if let Some(dir) = &options.tensorrt_cache {
-                trt = trt
-                    .with_engine_cache(true)
-                    .with_engine_cache_path(dir.display().to_string());
-            }
-            match builder.with_execution_providers([trt.build().error_on_failure()]) {
-                Ok(b) => Registered::Yes(b),
-                Err(e) => Registered::Failed(e.to_string(), e.recover()),
-            }
-        }
-        _ => Registered::Missing(builder),
+    /// Loads ONNX Runtime from `library` (a `libonnxruntime.so` of version 1.31 or newer)
+    /// instead of `ORT_DYLIB_PATH`; see [`SegmenterOptions::runtime_library`].
+    pub fn with_runtime_library(mut self, library: impl Into<std::path::PathBuf>) -> Self {
+        self.runtime_library = Some(library.into());
+        self
     }
-}
-
-/// Sets up the provider asked for: a GPU one where this build and ONNX Runtime have it, else
-/// the CPU with a warning on stderr (an error with `require_gpu`). Returns the provider in use.
-fn choose_provider(
-    options: &SegmenterOptions,
-    mut builder: Builder,
-    library: &Path,
-) -> Result<(Builder, Provider), Error> {
-    let wanted: &[Provider] = match options.provider {
-        Provider::Cpu => &[],
-        Provider::Cuda => &[Provider::Cuda],
-        Provider::TensorRt => &[Provider::TensorRt],
-        Provider::Auto => &[Provider::TensorRt, Provider::Cuda],
-    };
-    let mut why = Vec::new();
-    for &p in wanted {
-        let compiled = (p == Provider::Cuda && cfg!(feature = "cuda"))
-            || (p == Provider::TensorRt && cfg!(feature = "tensorrt"));
-        if !compiled {
-            continue;
-        }
-        match register_gpu(p, options, builder) {
-            Registered::Yes(b) => return Ok((b, p)),
-            Registered::Missing(b) => {
-                why.push(format!(
-                    "{}: not in the ONNX Runtime at {} (the CPU-only onnxruntime wheel has no GPU providers; use onnxruntime-gpu through ORT_DYLIB_PATH)",
-                    p.name(),
-                    library.display()
-                ));
-                builder = b;
-            }
-            Registered::Failed(e, b) => {
-                why.push(format!("{}: {e}", p.name()));
-                builder = b;
-            }
-        }
-    }
-    if options.provider != Provider::Cpu && !why.is_empty() {
-        let msg = why.join("; ");
-        if options.require_gpu {
-            return Err(Error::Provider(format!("{msg} (require_gpu is set)")));
-        }
-        eprintln!("gridinfer: warning: {msg}; running on the CPU");
-    }
-    Ok((builder, Provider::Cpu))
 }
 
 /// Runs a contract-v1 model on one scan's layers, or a batch of scans, at a time. The input
@@ -362,7 +199,7 @@ impl Segmenter {
         if !path.is_file() {
             return Err(Error::Model(format!("{}: no such file", path.display())));
         }
-        let rt = runtime()?;
+        let rt = runtime(options.runtime_library.as_deref())?;
         let (mut builder, provider) =
             choose_provider(&options, Session::builder(&rt.env)?, &rt.library)?;
         if options.intra_threads > 0 {
@@ -544,100 +381,10 @@ impl Segmenter {
     }
 }
 
-/// Per cell, the softmax of its 12 logits (`logits` is `[12, CELLS]`) into `out` (`[12,
-/// CELLS]`): `exp(l_k - max) / sum_j exp(l_j - max)`, in f32, block by block. A cell with a
-/// NaN or infinite logit gets NaN probabilities. Allocates nothing.
-pub fn softmax(logits: &[f32], out: &mut [f32]) {
-    if logits.len() < CLASSES * CELLS || out.len() < CLASSES * CELLS {
-        return;
-    }
-    softmax_cells(logits, out);
-}
-
-kernel! {
-    /// The loop of [`softmax`], on buffers of the right length.
-    fn softmax_cells / softmax_cells_generic(logits: &[f32], out: &mut [f32]) {
-    let mut max = [0f32; ARGMAX_BLOCK];
-    let mut sum = [0f32; ARGMAX_BLOCK];
-    for s in (0..CELLS).step_by(ARGMAX_BLOCK) {
-        let n = ARGMAX_BLOCK.min(CELLS - s);
-        let (max, sum) = (&mut max[..n], &mut sum[..n]);
-        max.copy_from_slice(&logits[s..s + n]);
-        for k in 1..CLASSES {
-            for (m, &v) in max.iter_mut().zip(&logits[k * CELLS + s..][..n]) {
-                // A NaN anywhere makes the maximum NaN, and with it every probability.
-                *m = if v > *m || v.is_nan() { v } else { *m };
-            }
-        }
-        sum.fill(0.0);
-        for k in 0..CLASSES {
-            let dst = &mut out[k * CELLS + s..][..n];
-            for (((d, &v), &m), t) in dst
-                .iter_mut()
-                .zip(&logits[k * CELLS + s..][..n])
-                .zip(max.iter())
-                .zip(sum.iter_mut())
-            {
-                *d = (v - m).exp();
-                *t += *d;
-            }
-        }
-        for k in 0..CLASSES {
-            for (d, &t) in out[k * CELLS + s..][..n].iter_mut().zip(sum.iter()) {
-                *d /= t;
-            }
-        }
-    }
-}
-}
-
-/// Cells per block of the argmax: its running best logit and class (16 KB) stay in L1 while the
-/// 12 planes stream past, one pass over the logits.
-const ARGMAX_BLOCK: usize = 2048;
-
-kernel! {
-    /// The argmax of every cell into `out` (`CELLS` values), block by block.
-    fn argmax_cells / argmax_cells_generic(logits: &[f32], out: &mut [u8]) {
-        let mut best = [0f32; ARGMAX_BLOCK];
-        let mut class = [0u8; ARGMAX_BLOCK];
-        for (i, o_blk) in out.chunks_mut(ARGMAX_BLOCK).enumerate() {
-            let s = i * ARGMAX_BLOCK;
-            let n = o_blk.len();
-            let (best, class) = (&mut best[..n], &mut class[..n]);
-            best.copy_from_slice(&logits[s..s + n]);
-            class.fill(0);
-            for k in 1..CLASSES {
-                let plane = &logits[k * CELLS + s..k * CELLS + s + n];
-                let id = k as u8;
-                for ((b, c), &v) in best.iter_mut().zip(class.iter_mut()).zip(plane) {
-                    // Greater, or the first NaN after numbers; a NaN already held stays.
-                    let take = (v > *b) | (v.is_nan() & !b.is_nan());
-                    *b = if take { v } else { *b };
-                    *c = if take { id } else { *c };
-                }
-            }
-            o_blk.copy_from_slice(class);
-        }
-    }
-}
-
-/// Per cell, the class with the largest of its 12 logits (`logits` is `[12, 501, 1001]`), ties
-/// to the lower class id; a NaN logit wins over numbers, the first NaN over later ones (as
-/// NumPy's `argmax`, which the training package uses). Writes `CELLS` values into `out`;
-/// allocates nothing. Compiled for AVX2 too, taken where the CPU has it (see `kernel!`).
-pub fn argmax(logits: &[f32], out: &mut [u8]) {
-    let Some(out) = out.get_mut(..CELLS) else {
-        return;
-    };
-    if logits.len() < CLASSES * CELLS {
-        return;
-    }
-    argmax_cells(logits, out);
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::kernels::{argmax, argmax_cells_generic, softmax_cells, softmax_cells_generic};
 
     #[test]
     fn argmax_takes_the_largest_logit_ties_to_the_lower_id_and_numpys_nan_rule() {

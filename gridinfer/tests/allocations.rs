@@ -2,6 +2,8 @@
 //! buffer of grid size (the input, output and argmax scratch are made once), and how many
 //! small allocations ort still makes per run; the same for a batch with probabilities.
 
+mod common;
+
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
@@ -38,11 +40,9 @@ fn a_warm_segmenter_allocates_no_grid_sized_buffer_per_scan() {
         env!("CARGO_MANIFEST_DIR"),
         "/../models/fixture-m3l-ido.onnx"
     );
-    let mut seg = gridinfer::Segmenter::try_new(
-        model.as_ref(),
-        gridinfer::SegmenterOptions::default().with_intra_threads(1),
-    )
-    .unwrap();
+    let mut seg =
+        gridinfer::Segmenter::try_new(model.as_ref(), common::options().with_intra_threads(1))
+            .unwrap();
     let values = vec![1.0f32; gridcore::LAYERS_LEN];
     let layers = gridcore::GridLayers::new(&values).unwrap();
     let mut out = vec![0u8; gridcore::CELLS];

@@ -2,15 +2,13 @@
 //! probabilities are the softmax of the logits (checked against an f64 softmax written here).
 
 use gridcore::{GridLayers, CELLS, CLASSES, LAYERS_LEN};
-use gridinfer::{Error, Segmenter, SegmenterOptions};
+mod common;
+
+use gridinfer::{Error, Segmenter};
 
 fn segmenter() -> Segmenter {
     let model = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/demo-m3l-ido.onnx");
-    Segmenter::try_new(
-        model.as_ref(),
-        SegmenterOptions::default().with_intra_threads(2),
-    )
-    .unwrap()
+    Segmenter::try_new(model.as_ref(), common::options().with_intra_threads(2)).unwrap()
 }
 
 /// Layer values from a small generator: counts for observability, heights and intensities

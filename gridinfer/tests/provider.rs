@@ -4,7 +4,28 @@
 //! CI runs it so.
 #![cfg(feature = "cuda")]
 
-use gridinfer::{Error, Provider, Segmenter, SegmenterOptions};
+mod common;
+
+use gridinfer::{Error, Provider, Segmenter};
+use std::sync::Mutex;
+
+/// The warnings gridinfer logs, kept for the test to read.
+struct Warnings(Mutex<Vec<String>>);
+
+impl log::Log for Warnings {
+    fn enabled(&self, m: &log::Metadata<'_>) -> bool {
+        m.level() <= log::Level::Warn
+    }
+    fn log(&self, r: &log::Record<'_>) {
+        if self.enabled(r.metadata()) {
+            let line = format!("{}: {}", r.target(), r.args());
+            self.0.lock().unwrap().push(line);
+        }
+    }
+    fn flush(&self) {}
+}
+
+static WARNINGS: Warnings = Warnings(Mutex::new(Vec::new()));
 
 fn model() -> &'static std::path::Path {
     concat!(
@@ -16,6 +37,10 @@ fn model() -> &'static std::path::Path {
 
 #[test]
 fn cuda_without_a_gpu_runtime_falls_back_to_the_cpu_or_fails_when_required() {
+    log::set_logger(&WARNINGS).unwrap();
+    log::set_max_level(log::LevelFilter::Warn);
+    // The first segmenter loads ONNX Runtime.
+    Segmenter::try_new(model(), common::options().with_provider(Provider::Cpu)).unwrap();
     let (library, _) = gridinfer::runtime::loaded().unwrap();
     let has_cuda = std::process::Command::new("nm")
         .args(["-D", "--defined-only"])
@@ -31,13 +56,20 @@ fn cuda_without_a_gpu_runtime_falls_back_to_the_cpu_or_fails_when_required() {
         return;
     }
     for p in [Provider::Cuda, Provider::Auto] {
-        let seg =
-            Segmenter::try_new(model(), SegmenterOptions::default().with_provider(p)).unwrap();
+        WARNINGS.0.lock().unwrap().clear();
+        let seg = Segmenter::try_new(model(), common::options().with_provider(p)).unwrap();
         assert_eq!(seg.provider(), Provider::Cpu, "{p:?} falls back to the CPU");
+        let warned = WARNINGS.0.lock().unwrap().clone();
+        assert!(
+            warned.iter().any(|w| w.starts_with("gridinfer: ")
+                && w.contains("cuda")
+                && w.ends_with("running on the CPU")),
+            "{p:?}: the fallback is a warning through the log facade: {warned:?}"
+        );
     }
     let strict = Segmenter::try_new(
         model(),
-        SegmenterOptions::default()
+        common::options()
             .with_provider(Provider::Cuda)
             .with_require_gpu(true),
     );
