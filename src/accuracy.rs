@@ -1,4 +1,4 @@
-//! How far the polar mode's dense layers are from the exact ones, by the measures the README
+//! How far the polar mode's dense layers are from the exact ones, by the measures docs/accuracy.md
 //! states tolerances for.
 
 use gridcore::{GridLayers, Layer};

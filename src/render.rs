@@ -236,7 +236,7 @@ pub fn write_layer_pngs(
 }
 
 /// Draws the grid conventions diagram (axes, indices, extents, storage order) as a PNG; the
-/// README's picture is made with `cargo run --example conventions`.
+/// docs/definitions.md's picture is made with `cargo run --example conventions`.
 pub fn write_conventions_png(path: &Path) -> Result<()> {
     let (w, h) = (980, 560);
     let mut c = Canvas::new(w, h, [250, 250, 250]);

@@ -798,7 +798,7 @@ fn a_killed_dataset_run_leaves_no_temp_files_after_resume_but_a_live_shards_stay
 }
 
 /// A scan's sparse ground truth counted here from its files: each labelled point's cell by the
-/// README's formula (f64 division), per cell the class maximising weight x count (weight 5 for
+/// formula of docs/definitions.md (f64 division), per cell the class maximising weight x count (weight 5 for
 /// classes 0-3, else 1; ties to the lower id), 255 where no labelled point falls.
 fn encode_reference(scan: &Path, labels: &Path) -> Vec<u8> {
     let pts = std::fs::read(scan).unwrap();

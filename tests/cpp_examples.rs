@@ -407,7 +407,7 @@ fn shared_scans() -> Vec<PathBuf> {
     scans
 }
 
-/// `cpp_examples/plain_exact`, the plain program that the README compares exact mode's speed
+/// `cpp_examples/plain_exact`, the plain program that docs/performance.md compares exact mode's speed
 /// with, gives exact mode's layers bit for bit: on the simulated scan and the shared real ones.
 /// (It is written from the definitions and calls no gridcore function, so this is also an
 /// independent check of exact mode on whole scans.)
@@ -442,7 +442,7 @@ fn the_plain_program_gives_exact_modes_layers() {
             scan.display()
         );
     }
-    // The bench line's format, which the README's comparison reads.
+    // The bench line's format, which docs/performance.md's comparison reads.
     let text = run(
         Command::new(b.plain.join("plain_exact"))
             .arg(&b.scan)

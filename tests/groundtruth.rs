@@ -1,5 +1,5 @@
 //! Dense and sparse ground truth on a simulated sequence, against a reference written in this
-//! test from the README's definitions: its own readers of poses.txt, calib.txt, the scans and
+//! test from the definitions in docs/definitions.md: its own readers of poses.txt, calib.txt, the scans and
 //! the labels, its own pose conversion (`V = Tr^-1 P Tr`), its own selection of the scans
 //! within 2 r, its own label table; f64 transforms and a hash map of per-cell counts. The pose
 //! convention itself is checked against numbers worked out by hand.

@@ -3,7 +3,7 @@
 //! more overflows the stack, which aborts this test's process with the thread's name (the test
 //! fails). `STACK_KB=n` (and `BUILD_STACK_KB=n`) run them on smaller stacks, to find the need.
 //!
-//! The README gives these figures to firmware and embedded users, whose stacks are small: keep
+//! docs/rust.md gives these figures to firmware and embedded users, whose stacks are small: keep
 //! them equal. Measured: the build 96-104 KiB (test and release profiles), the rest 24-32 KiB
 //! (test profile; less than 24 KiB in release).
 

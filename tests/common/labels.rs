@@ -1,4 +1,4 @@
-//! The README's label table, written out by hand for the tests' references (never gridcore's
+//! The label table of docs/definitions.md, written out by hand for the tests' references (never gridcore's
 //! maps): the 12-class id of a SemanticKITTI label word, and the class weights.
 
 // Each test binary that includes this module uses a part of it.
@@ -8,7 +8,7 @@
 pub const UNLABELED: u8 = 255;
 /// Number of classes.
 pub const CLASSES: usize = 12;
-/// The README's weights: 5 for vehicle, person, two-wheel and rider, 1 for the others.
+/// The weights of that table: 5 for vehicle, person, two-wheel and rider, 1 for the others.
 pub const WEIGHT: [u32; CLASSES] = [5, 5, 5, 5, 1, 1, 1, 1, 1, 1, 1, 1];
 
 /// The class of a label word (semantic label in the lower 16 bits), 255 for unlabeled and

@@ -1,4 +1,4 @@
-//! Cell encoding against a reference written from the README's label table and definitions
+//! Cell encoding against a reference written from the label table and definitions of docs/definitions.md
 //! alone (its own raw-label table, weights, cell formula and transforms; nothing of gridcore's
 //! but the code under test): random label mixes per cell (ties, moving and static points,
 //! unlabeled and unknown labels, points with a NaN intensity), streamed rotations, reflections
@@ -64,7 +64,7 @@ impl Motion {
 type Tally = (usize, usize, usize);
 
 /// The reference grid of a scan: each finite point (all four fields) whose label is selected
-/// and not unlabeled, moved by `motion`, counted in the cell of the README's formula; then the
+/// and not unlabeled, moved by `motion`, counted in the cell of the formula of docs/definitions.md; then the
 /// argmax per cell. The other points are skipped, or outside the grid.
 fn reference_grid(
     points: &[[f32; 4]],

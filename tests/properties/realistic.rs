@@ -1,13 +1,13 @@
 //! Polar against exact on realistic scans: synthetic HDL-64E scans (always) and the real KITTI
 //! and RELLIS-3D scans in `../shared/data` (skipped with a notice where that folder is absent, a
-//! failure under `CI=true`). The tolerances are the ones the README states, and the README's
+//! failure under `CI=true`). The tolerances are the ones docs/accuracy.md states, and its
 //! accuracy table is checked against the figures computed here.
 
 use gridcore::{Mode, StridedPoints};
 use semgrid::accuracy::{polar_error, PolarError};
 use std::path::PathBuf;
 
-/// Tolerances stated in the README (DESIGN targets: L1 <= 10 %, masks >= 98 %, >= half of the
+/// Tolerances stated in docs/accuracy.md (the design targets: L1 <= 10 %, masks >= 98 %, >= half of the
 /// co-observed cells within 2 cm).
 fn check(name: &str, e: &PolarError) {
     println!("{name}: {e:?}");
@@ -78,9 +78,9 @@ fn range(values: &[f64], scale: f64, decimals: usize) -> String {
     }
 }
 
-/// The README's accuracy table row for these errors: L1 and mask agreement in % with 2
+/// The accuracy table row (docs/accuracy.md) for these errors: L1 and mask agreement in % with 2
 /// decimals, p50 in mm with 1, p99 in m with 2, within 2 cm in % with 1.
-fn readme_row(name: &str, errors: &[PolarError]) -> String {
+fn table_row(name: &str, errors: &[PolarError]) -> String {
     let pick = |f: fn(&PolarError) -> f64| errors.iter().map(f).collect::<Vec<f64>>();
     format!(
         "| {name} | {} % | {} % | {} mm / {} m | {} % |",
@@ -92,8 +92,8 @@ fn readme_row(name: &str, errors: &[PolarError]) -> String {
     )
 }
 
-fn readme() -> String {
-    std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/README.md")).unwrap()
+fn accuracy_doc() -> String {
+    std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/docs/accuracy.md")).unwrap()
 }
 
 fn shared_missing(what: &str) {
@@ -118,9 +118,9 @@ fn shared_rellis_scan() -> Option<PathBuf> {
 }
 
 #[test]
-fn the_readme_accuracy_table_is_what_these_scans_give() {
-    let readme = readme();
-    let mut rows = vec![readme_row(
+fn the_documented_accuracy_table_is_what_these_scans_give() {
+    let doc = accuracy_doc();
+    let mut rows = vec![table_row(
         "synthetic HDL-64E (seed 7, scans 0, 10, 19)",
         &synthetic_errors(),
     )];
@@ -130,7 +130,7 @@ fn the_readme_accuracy_table_is_what_these_scans_give() {
                 .iter()
                 .map(|p| compare(&semgrid::io::read_scan_bytes(p).unwrap()))
                 .collect();
-            rows.push(readme_row(
+            rows.push(table_row(
                 &format!("real KITTI HDL-64E, {} scans", errors.len()),
                 &errors,
             ));
@@ -142,14 +142,14 @@ fn the_readme_accuracy_table_is_what_these_scans_give() {
             let e = compare(&semgrid::io::read_scan_bytes(&p).unwrap());
             // Its 53,364 no-return points at the origin are finite: they count, with no ray.
             check("RELLIS-3D 000104", &e);
-            rows.push(readme_row("real RELLIS-3D Ouster OS1-64, 1 scan", &[e]));
+            rows.push(table_row("real RELLIS-3D Ouster OS1-64, 1 scan", &[e]));
         }
         None => shared_missing("rellis3d-00000-000104"),
     }
     for row in rows {
         assert!(
-            readme.lines().any(|l| l == row),
-            "README.md's accuracy table lacks the row these scans give:\n{row}"
+            doc.lines().any(|l| l == row),
+            "docs/accuracy.md's accuracy table lacks the row these scans give:\n{row}"
         );
     }
 }

@@ -5,6 +5,7 @@ one process, or several through ``torchrun`` (DistributedDataParallel), mixed pr
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import logging
 import math
@@ -13,6 +14,7 @@ import platform
 import random
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -47,6 +49,98 @@ DEFAULT_VAL = ["08"]
 DEFAULT_BATCH = {"m3l": 4, "x41": 2, "x65": 2}
 
 
+@dataclass
+class TrainConfig:
+    """Everything a run is made of. Written as a dict (``to_dict``) into ``RUN/config.json``
+    and every checkpoint, where ``export`` reads it; a resumed run reads it back
+    (``from_dict``)."""
+
+    data: str
+    backbone: str
+    inputs: str
+    gt: str
+    train_sequences: list
+    val_sequences: list
+    iterations: int
+    batch_size: int
+    optimizer: str
+    lr: float
+    momentum: float
+    weight_decay: float
+    schedule: str
+    warmup: int
+    seed: int
+    crop: list | None
+    class_weights: str | None
+    width: float
+    aspp_channels: int
+    pretrained: str | None
+    workers: int
+    threads: int | None
+    portable_numerics: bool
+    amp: bool
+    val_every: int
+    checkpoint_every: int
+    stats_scans: int | None
+    # Set by the run from the training data, before the first iteration.
+    normalisation: list | None = None
+    class_weight_values: list | None = None
+    dataset: dict | None = None
+    tool_versions: dict | None = None
+
+    @classmethod
+    def from_args(cls, args) -> "TrainConfig":
+        """The configuration of a new run from ``train``'s command line."""
+        batch = args.batch_size or DEFAULT_BATCH[args.backbone]
+        if batch < 2:
+            raise SystemExit("--batch-size must be at least 2 per process: the ASPP's image-pooling branch "
+                             "normalises over the batch (one 1 x 1 value per channel and grid)")
+        return cls(
+            data=str(Path(args.data).resolve()),
+            backbone=args.backbone,
+            inputs=args.inputs,
+            gt=args.gt,
+            train_sequences=args.train_sequences,
+            val_sequences=args.val_sequences,
+            iterations=args.iterations or 20000,
+            batch_size=batch,
+            optimizer=args.optimizer,
+            lr=args.lr if args.lr is not None else (0.01 if args.optimizer == "sgd" else 1e-3),
+            momentum=args.momentum,
+            weight_decay=args.weight_decay,
+            schedule=args.schedule,
+            warmup=args.warmup,
+            seed=args.seed,
+            crop=list(args.crop) if args.crop else None,
+            class_weights=args.class_weights,
+            width=args.width,
+            aspp_channels=args.aspp_channels,
+            pretrained=args.pretrained,
+            workers=args.workers if args.workers is not None else default_workers(),
+            threads=args.threads,
+            portable_numerics=bool(getattr(args, "portable_numerics", False)),
+            amp=args.amp,
+            val_every=args.val_every,
+            checkpoint_every=args.checkpoint_every,
+            stats_scans=args.stats_scans,
+        )
+
+    @classmethod
+    def from_dict(cls, d: dict, where: str) -> "TrainConfig":
+        """A stored configuration (``where`` names its file in errors)."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(d) - names)
+        if unknown:
+            raise SystemExit(f"{where}: unknown configuration keys {unknown} (written by another version?)")
+        try:
+            return cls(**d)
+        except TypeError as e:
+            raise SystemExit(f"{where}: incomplete configuration ({e})") from None
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
 def masked_cross_entropy(logits: torch.Tensor, target: torch.Tensor, weights: torch.Tensor | None = None):
     """Cross-entropy over the labelled cells (target != 255), summed (each cell's term times its
     class's weight, if given) and divided by the number of labelled cells; 0 (with a gradient)
@@ -75,26 +169,26 @@ def tool_versions() -> dict:
     return v
 
 
-def lr_at(cfg: dict, it: int) -> float:
+def lr_at(cfg: TrainConfig, it: int) -> float:
     """Learning rate at iteration ``it``: a linear warm-up, then ``poly`` (power 0.9, DeepLab's),
     ``cosine`` or ``constant``."""
-    base, total, warm = cfg["lr"], cfg["iterations"], cfg["warmup"]
+    base, total, warm = cfg.lr, cfg.iterations, cfg.warmup
     if it < warm:
         return base * (it + 1) / warm
     t = (it - warm) / max(1, total - warm)
-    if cfg["schedule"] == "poly":
+    if cfg.schedule == "poly":
         return base * (1 - t) ** 0.9
-    if cfg["schedule"] == "cosine":
+    if cfg.schedule == "cosine":
         return base * 0.5 * (1 + math.cos(math.pi * t))
     return base
 
 
-def make_optimizer(cfg: dict, params):
-    if cfg["optimizer"] == "sgd":
-        return torch.optim.SGD(params, lr=cfg["lr"], momentum=cfg["momentum"], weight_decay=cfg["weight_decay"])
-    if cfg["optimizer"] == "adamw":
-        return torch.optim.AdamW(params, lr=cfg["lr"], weight_decay=cfg["weight_decay"])
-    raise ValueError(f"unknown optimizer {cfg['optimizer']!r}")
+def make_optimizer(cfg: TrainConfig, params):
+    if cfg.optimizer == "sgd":
+        return torch.optim.SGD(params, lr=cfg.lr, momentum=cfg.momentum, weight_decay=cfg.weight_decay)
+    if cfg.optimizer == "adamw":
+        return torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
+    raise ValueError(f"unknown optimizer {cfg.optimizer!r}")
 
 
 def atomic_save(obj, path: Path) -> None:
@@ -107,10 +201,10 @@ def atomic_save(obj, path: Path) -> None:
         tmp.unlink(missing_ok=True)
 
 
-def dataset_summary(manifest: Manifest, cfg: dict, train, val) -> dict:
-    return {"root": str(manifest.root), "train_sequences": cfg["train_sequences"],
-            "val_sequences": cfg["val_sequences"], "train_scans": len(train), "val_scans": len(val),
-            "ground_truth": cfg["gt"], "mode": manifest.settings.get("mode"),
+def dataset_summary(manifest: Manifest, cfg: TrainConfig, train, val) -> dict:
+    return {"root": str(manifest.root), "train_sequences": cfg.train_sequences,
+            "val_sequences": cfg.val_sequences, "train_scans": len(train), "val_scans": len(val),
+            "ground_truth": cfg.gt, "mode": manifest.settings.get("mode"),
             "tool": manifest.settings.get("tool")}
 
 
@@ -187,153 +281,172 @@ def portable_numerics() -> None:
 
 
 def run(args) -> Path:
+    """Trains as ``train``'s command line says; returns the last checkpoint's path."""
+    setup_process(args)
+    dist = Distributed(args.device)
+    out = Path(args.out)
+    cfg, state = start_or_resume(args, out)
+    manifest = Manifest.read(cfg.data)
+    train = manifest.samples(cfg.train_sequences, cfg.gt)
+    val = manifest.samples(cfg.val_sequences, cfg.gt) if cfg.val_sequences else []
+    if not train:
+        raise SystemExit(f"{cfg.data}: no labelled scans in training sequences {cfg.train_sequences}")
+    channels = INPUT_SETS[cfg.inputs]
+    show = progress_factory(dist.main)
+    if state is None:
+        describe_training_data(cfg, manifest, train, val, channels, show)
+        if dist.main:
+            out.mkdir(parents=True, exist_ok=True)
+            (out / "config.json").write_text(json.dumps(cfg.to_dict(), indent=2) + "\n")
+    session = Session.build(cfg, state, len(channels), dist)
+    train_ds = GridDataset(train, channels, cfg.normalisation, augment=True,
+                           crop=tuple(cfg.crop) if cfg.crop else None, seed=cfg.seed, rank=dist.rank)
+    val_ds = GridDataset(val, channels, cfg.normalisation)
+    sampler, loader = make_loader(cfg, train_ds, len(train), dist)
+    train_loop(cfg, session, sampler, loader, val_ds if val else None, out, dist)
+    dist.close()
+    return out / "checkpoint.pt"
+
+
+def setup_process(args) -> None:
+    """Logging, CPU threads and, with ``--portable-numerics``, the portable CPU kernels."""
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     if args.threads:
         torch.set_num_threads(args.threads)
     if getattr(args, "portable_numerics", False):
         portable_numerics()
-    dist = Distributed(args.device)
-    out = Path(args.out)
+
+
+def start_or_resume(args, out: Path) -> tuple[TrainConfig, dict | None]:
+    """A new run's configuration from the command line, or a resumed run's from its checkpoint
+    (with ``--iterations`` extending it); the checkpoint's state when resuming."""
     ckpt_path = out / "checkpoint.pt"
-    state = None
-    if args.resume:
-        if not ckpt_path.exists():
-            raise SystemExit(f"--resume: {ckpt_path} does not exist")
-        state = load_checkpoint(ckpt_path)
-        cfg = state["config"]
-        if args.iterations is not None:
-            cfg["iterations"] = args.iterations
-        log.info("resuming %s at iteration %d of %d", ckpt_path, state["iteration"], cfg["iterations"])
-    else:
+    if not args.resume:
         if ckpt_path.exists():
             raise SystemExit(f"{ckpt_path} exists: continue it with --resume, or choose another --out")
-        cfg = config_from_args(args)
-    manifest = Manifest.read(cfg["data"])
-    train = manifest.samples(cfg["train_sequences"], cfg["gt"])
-    val = manifest.samples(cfg["val_sequences"], cfg["gt"]) if cfg["val_sequences"] else []
-    if not train:
-        raise SystemExit(f"{cfg['data']}: no labelled scans in training sequences {cfg['train_sequences']}")
-    channels = INPUT_SETS[cfg["inputs"]]
-    show = progress_factory(dist.main)
+        return TrainConfig.from_args(args), None
+    if not ckpt_path.exists():
+        raise SystemExit(f"--resume: {ckpt_path} does not exist")
+    state = load_checkpoint(ckpt_path)
+    cfg = TrainConfig.from_dict(state["config"], str(ckpt_path))
+    if args.iterations is not None:
+        cfg.iterations = args.iterations
+    log.info("resuming %s at iteration %d of %d", ckpt_path, state["iteration"], cfg.iterations)
+    return cfg, state
 
-    if state is None:
-        random.seed(cfg["seed"])
-        np.random.seed(cfg["seed"])
-        torch.manual_seed(cfg["seed"])
-        cfg["normalisation"] = compute_normalisation(train, channels, cfg["stats_scans"], show)
-        cells = manifest.class_cells(cfg["train_sequences"], cfg["gt"])
-        w = class_weights(cells, cfg["class_weights"])
-        cfg["class_weight_values"] = None if w is None else [float(v) for v in w]
-        cfg["dataset"] = dataset_summary(manifest, cfg, train, val)
-        cfg["tool_versions"] = tool_versions()
-        if dist.main:
-            out.mkdir(parents=True, exist_ok=True)
-            (out / "config.json").write_text(json.dumps(cfg, indent=2) + "\n")
-    model = build_model(cfg["backbone"], len(channels), cfg["width"], cfg["aspp_channels"],
-                        None if state else cfg["pretrained"]).to(dist.device)
-    if state is not None:
-        model.load_state_dict(state["model"])
-    elif cfg["pretrained"] is None:
-        log.info("backbone %s randomly initialised (no --pretrained file given)", cfg["backbone"])
-    ddp_model = model
-    if dist.world > 1:
-        if dist.device.type == "cuda":
-            # Batches of 2-4 per GPU are too small for per-GPU batch statistics. (Same parameter
-            # names, so checkpoints load into the plain model.)
-            model = torch.nn.SyncBatchNorm.convert_sync_batchnorm(model)
-        ddp_model = torch.nn.parallel.DistributedDataParallel(
-            model, device_ids=[dist.local_rank] if dist.device.type == "cuda" else None)
-    optimizer = make_optimizer(cfg, model.parameters())
-    amp = cfg["amp"] and dist.device.type == "cuda"
-    scaler = torch.amp.GradScaler("cuda", enabled=amp)
-    start_it = 0
-    best = -1.0
-    if state is not None:
-        optimizer.load_state_dict(state["optimizer"])
-        scaler.load_state_dict(state["scaler"])
-        start_it = state["iteration"]
-        best = state.get("best_miou", -1.0)
-        torch.set_rng_state(state["torch_rng"])
-    weights = None
-    if cfg["class_weight_values"] is not None:
-        weights = torch.tensor(cfg["class_weight_values"], device=dist.device)
 
-    crop = tuple(cfg["crop"]) if cfg["crop"] else None
-    train_ds = GridDataset(train, channels, cfg["normalisation"], augment=True, crop=crop,
-                           seed=cfg["seed"], rank=dist.rank)
-    val_ds = GridDataset(val, channels, cfg["normalisation"])
+def describe_training_data(cfg: TrainConfig, manifest: Manifest, train, val, channels, show) -> None:
+    """A new run's data-derived settings: the seeds set, the normalisation statistics, the class
+    weights, the dataset summary and the tool versions."""
+    random.seed(cfg.seed)
+    np.random.seed(cfg.seed)
+    torch.manual_seed(cfg.seed)
+    cfg.normalisation = compute_normalisation(train, channels, cfg.stats_scans, show)
+    w = class_weights(manifest.class_cells(cfg.train_sequences, cfg.gt), cfg.class_weights)
+    cfg.class_weight_values = None if w is None else [float(v) for v in w]
+    cfg.dataset = dataset_summary(manifest, cfg, train, val)
+    cfg.tool_versions = tool_versions()
+
+
+@dataclass
+class Session:
+    """The model (and its DDP wrapper), the optimiser, the gradient scaler and where training
+    stands."""
+
+    model: torch.nn.Module
+    ddp_model: torch.nn.Module
+    optimizer: torch.optim.Optimizer
+    scaler: torch.amp.GradScaler
+    amp: bool
+    weights: torch.Tensor | None
+    start_it: int
+    best: float
+
+    @classmethod
+    def build(cls, cfg: TrainConfig, state: dict | None, channels: int, dist: Distributed) -> "Session":
+        model = build_model(cfg.backbone, channels, cfg.width, cfg.aspp_channels,
+                            None if state else cfg.pretrained).to(dist.device)
+        if state is not None:
+            model.load_state_dict(state["model"])
+        elif cfg.pretrained is None:
+            log.info("backbone %s randomly initialised (no --pretrained file given)", cfg.backbone)
+        ddp_model = model
+        if dist.world > 1:
+            if dist.device.type == "cuda":
+                # Batches of 2-4 per GPU are too small for per-GPU batch statistics. (Same parameter
+                # names, so checkpoints load into the plain model.)
+                model = torch.nn.SyncBatchNorm.convert_sync_batchnorm(model)
+            ddp_model = torch.nn.parallel.DistributedDataParallel(
+                model, device_ids=[dist.local_rank] if dist.device.type == "cuda" else None)
+        optimizer = make_optimizer(cfg, model.parameters())
+        amp = cfg.amp and dist.device.type == "cuda"
+        scaler = torch.amp.GradScaler("cuda", enabled=amp)
+        start_it, best = 0, -1.0
+        if state is not None:
+            optimizer.load_state_dict(state["optimizer"])
+            scaler.load_state_dict(state["scaler"])
+            start_it = state["iteration"]
+            best = state.get("best_miou", -1.0)
+            torch.set_rng_state(state["torch_rng"])
+        weights = None
+        if cfg.class_weight_values is not None:
+            weights = torch.tensor(cfg.class_weight_values, device=dist.device)
+        return cls(model, ddp_model, optimizer, scaler, amp, weights, start_it, best)
+
+
+def make_loader(cfg: TrainConfig, train_ds: GridDataset, scans: int, dist: Distributed):
+    """The training split's sampler (sharded across processes) and loader."""
     sampler = torch.utils.data.distributed.DistributedSampler(
-        train_ds, num_replicas=dist.world, rank=dist.rank, shuffle=True, seed=cfg["seed"], drop_last=True)
-    workers = cfg["workers"]
+        train_ds, num_replicas=dist.world, rank=dist.rank, shuffle=True, seed=cfg.seed, drop_last=True)
+    workers = cfg.workers
     loader = torch.utils.data.DataLoader(
-        train_ds, batch_size=cfg["batch_size"], sampler=sampler, num_workers=workers,
+        train_ds, batch_size=cfg.batch_size, sampler=sampler, num_workers=workers,
         pin_memory=dist.device.type == "cuda", drop_last=True, persistent_workers=False,
         prefetch_factor=2 if workers else None)
     if len(loader) == 0:
-        raise SystemExit(f"{len(train)} training scans on {dist.world} process(es) are fewer than one batch "
-                         f"of {cfg['batch_size']}: lower --batch-size")
+        raise SystemExit(f"{scans} training scans on {dist.world} process(es) are fewer than one batch "
+                         f"of {cfg.batch_size}: lower --batch-size")
+    return sampler, loader
 
+
+def train_loop(cfg: TrainConfig, s: Session, sampler, loader, val_ds, out: Path, dist: Distributed) -> None:
+    """Iterations from where the session stands to ``cfg.iterations``: validation, metrics and
+    the best model every ``val_every``, a checkpoint every ``checkpoint_every`` and at the end."""
+    from tqdm import tqdm
+
+    ckpt_path = out / "checkpoint.pt"
     metrics_path = out / "metrics.csv"
     writer = tensorboard_writer(out) if dist.main else None
     per_epoch = len(loader)
-    epoch = start_it // per_epoch
-    it = start_it
-    from tqdm import tqdm
-
-    bar = tqdm(total=cfg["iterations"], initial=start_it, desc="training", dynamic_ncols=True, file=sys.stderr,
+    epoch = s.start_it // per_epoch
+    it = s.start_it
+    bar = tqdm(total=cfg.iterations, initial=s.start_it, desc="training", dynamic_ncols=True, file=sys.stderr,
                disable=not dist.main)
     running = None
     t0 = time.time()
-    done = it >= cfg["iterations"]
+    done = it >= cfg.iterations
     while not done:
         sampler.set_epoch(epoch)
-        train_ds.set_epoch(epoch)
+        loader.dataset.set_epoch(epoch)
         skip = it - epoch * per_epoch
         for b, (x, y) in enumerate(loader):
             if b < skip:
                 continue
-            for g in optimizer.param_groups:
-                g["lr"] = lr_at(cfg, it)
-            x = x.to(dist.device, non_blocking=True)
-            y = y.to(dist.device, non_blocking=True)
-            with torch.autocast(dist.device.type, dtype=torch.float16, enabled=amp):
-                logits = ddp_model(x)
-            loss = masked_cross_entropy(logits, y, weights)
-            optimizer.zero_grad(set_to_none=True)
-            scaler.scale(loss).backward()
-            scaler.step(optimizer)
-            scaler.update()
+            lv = train_step(cfg, s, it, x, y, dist.device)
             it += 1
-            lv = float(loss.detach())
             running = lv if running is None else 0.95 * running + 0.05 * lv
             bar.update(1)
             bar.set_postfix(loss=f"{running:.4f}", lr=f"{lr_at(cfg, it - 1):.2e}")
-            last = it >= cfg["iterations"]
-            if dist.main and (it % cfg["val_every"] == 0 or last):
+            last = it >= cfg.iterations
+            if dist.main and (it % cfg.val_every == 0 or last):
                 row = {"iteration": it, "loss": running, "lr": lr_at(cfg, it - 1),
                        "seconds": round(time.time() - t0, 1)}
-                if val:
-                    iou = validate(model, val_ds, dist.device, amp)
-                    per = iou.per_class()
-                    row["miou"] = iou.mean()
-                    row.update({f"iou_{n}": per[k] for k, n in enumerate(CLASS_NAMES)})
-                    if row["miou"] > best:
-                        best = row["miou"]
-                        atomic_save({"model": model.state_dict(), "config": cfg, "iteration": it,
-                                     "best_miou": best}, out / "best.pt")
+                if val_ds is not None:
+                    validate_and_keep_best(cfg, s, val_ds, row, it, out, dist)
                 append_csv(metrics_path, row)
-                if writer is not None:
-                    for k, v in row.items():
-                        if k != "iteration" and v == v:
-                            writer.add_scalar(k.replace("iou_", "val_iou/"), v, it)
-                    writer.flush()
-                msg = f"iteration {it}: loss {running:.4f}"
-                if "miou" in row:
-                    msg += f", val mIoU {row['miou']:.4f} (" + ", ".join(
-                        f"{n} {row['iou_' + n]:.3f}" for n in CLASS_NAMES) + ")"
-                bar.write(msg, file=sys.stderr)
-            if dist.main and (it % cfg["checkpoint_every"] == 0 or last):
-                save_checkpoint(ckpt_path, model, optimizer, scaler, cfg, it, best)
+                log_row(row, writer, bar)
+            if dist.main and (it % cfg.checkpoint_every == 0 or last):
+                save_checkpoint(ckpt_path, s.model, s.optimizer, s.scaler, cfg, it, s.best)
             if last:
                 done = True
                 break
@@ -341,15 +454,57 @@ def run(args) -> Path:
     bar.close()
     if writer is not None:
         writer.close()
-    dist.close()
-    return ckpt_path
+
+
+def train_step(cfg: TrainConfig, s: Session, it: int, x, y, device) -> float:
+    """One optimiser step on a batch at iteration ``it``'s learning rate; returns the loss."""
+    for g in s.optimizer.param_groups:
+        g["lr"] = lr_at(cfg, it)
+    x = x.to(device, non_blocking=True)
+    y = y.to(device, non_blocking=True)
+    with torch.autocast(device.type, dtype=torch.float16, enabled=s.amp):
+        logits = s.ddp_model(x)
+    loss = masked_cross_entropy(logits, y, s.weights)
+    s.optimizer.zero_grad(set_to_none=True)
+    s.scaler.scale(loss).backward()
+    s.scaler.step(s.optimizer)
+    s.scaler.update()
+    return float(loss.detach())
+
+
+def validate_and_keep_best(cfg: TrainConfig, s: Session, val_ds, row: dict, it: int, out: Path,
+                           dist: Distributed) -> None:
+    """Validation IoU into ``row``; a new best mIoU is saved as ``best.pt``."""
+    iou = validate(s.model, val_ds, dist.device, s.amp)
+    per = iou.per_class()
+    row["miou"] = iou.mean()
+    row.update({f"iou_{n}": per[k] for k, n in enumerate(CLASS_NAMES)})
+    if row["miou"] > s.best:
+        s.best = row["miou"]
+        atomic_save({"model": s.model.state_dict(), "config": cfg.to_dict(), "iteration": it,
+                     "best_miou": s.best}, out / "best.pt")
+
+
+def log_row(row: dict, writer, bar) -> None:
+    """A metrics row to TensorBoard (where installed) and as one line on the terminal."""
+    it = row["iteration"]
+    if writer is not None:
+        for k, v in row.items():
+            if k != "iteration" and v == v:
+                writer.add_scalar(k.replace("iou_", "val_iou/"), v, it)
+        writer.flush()
+    msg = f"iteration {it}: loss {row['loss']:.4f}"
+    if "miou" in row:
+        msg += f", val mIoU {row['miou']:.4f} (" + ", ".join(
+            f"{n} {row['iou_' + n]:.3f}" for n in CLASS_NAMES) + ")"
+    bar.write(msg, file=sys.stderr)
 
 
 def save_checkpoint(path: Path, model, optimizer, scaler, cfg, it, best):
     """The run's state, with its full config, written atomically (a kill never leaves half a
     checkpoint)."""
     state = {"model": model.state_dict(), "optimizer": optimizer.state_dict(), "scaler": scaler.state_dict(),
-             "config": cfg, "iteration": it, "best_miou": best, "torch_rng": torch.get_rng_state()}
+             "config": cfg.to_dict(), "iteration": it, "best_miou": best, "torch_rng": torch.get_rng_state()}
     atomic_save(state, path)
 
 
@@ -379,39 +534,3 @@ def progress_factory(enabled: bool):
 
         return tqdm(iterable, desc=desc, dynamic_ncols=True, file=sys.stderr)
     return show
-
-
-def config_from_args(args) -> dict:
-    batch = args.batch_size or DEFAULT_BATCH[args.backbone]
-    if batch < 2:
-        raise SystemExit("--batch-size must be at least 2 per process: the ASPP's image-pooling branch "
-                         "normalises over the batch (one 1 x 1 value per channel and grid)")
-    return {
-        "data": str(Path(args.data).resolve()),
-        "backbone": args.backbone,
-        "inputs": args.inputs,
-        "gt": args.gt,
-        "train_sequences": args.train_sequences,
-        "val_sequences": args.val_sequences,
-        "iterations": args.iterations or 20000,
-        "batch_size": batch,
-        "optimizer": args.optimizer,
-        "lr": args.lr if args.lr is not None else (0.01 if args.optimizer == "sgd" else 1e-3),
-        "momentum": args.momentum,
-        "weight_decay": args.weight_decay,
-        "schedule": args.schedule,
-        "warmup": args.warmup,
-        "seed": args.seed,
-        "crop": list(args.crop) if args.crop else None,
-        "class_weights": args.class_weights,
-        "width": args.width,
-        "aspp_channels": args.aspp_channels,
-        "pretrained": args.pretrained,
-        "workers": args.workers if args.workers is not None else default_workers(),
-        "threads": args.threads,
-        "portable_numerics": bool(getattr(args, "portable_numerics", False)),
-        "amp": args.amp,
-        "val_every": args.val_every,
-        "checkpoint_every": args.checkpoint_every,
-        "stats_scans": args.stats_scans,
-    }

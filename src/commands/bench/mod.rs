@@ -39,7 +39,7 @@ pub enum BenchCmd {
     /// Time dataset generation (layers, sparse and dense ground truth) of a simulated sequence
     /// with 1 and with 2 worker threads; prints scans per second for each.
     Dataset(dataset::DatasetBench),
-    /// Measure the polar mode's error against exact mode on scans (the README's tolerances).
+    /// Measure the polar mode's error against exact mode on scans (the tolerances of docs/accuracy.md).
     ///
     /// Prints per scan: observability relative L1 error, observed-mask agreement, and the p50 /
     /// p99 absolute error of min observed height with the share within 2 cm.
