@@ -41,17 +41,18 @@ pub(crate) fn remap_cells<E: AsRef<[u32]>>(
         let b = g * BLOCKS_PER_GROUP;
         let (Some(offsets), Some(order)) = (
             offsets.get(b..b + BLOCKS_PER_GROUP + 1),
-            order.get(g * ORDER_WORDS..(g + 1) * ORDER_WORDS),
+            order
+                .get(g * ORDER_WORDS..(g + 1) * ORDER_WORDS)
+                .and_then(|o| <&[u32; ORDER_WORDS]>::try_from(o).ok()),
         ) else {
             return;
         };
-        let mut places = [0u8; GROUP_CELLS];
-        for (places, word) in places.as_chunks_mut::<4>().0.iter_mut().zip(order) {
-            *places = word.to_le_bytes();
-        }
+        // A whole-array map, which compiles to a plain copy (a loop over the words into a byte
+        // array did not always).
+        let places = order.map(u32::to_le_bytes);
         let group = Group {
             offsets,
-            places: &places,
+            places: places.as_flattened(),
             slots,
         };
         group.remap(weights, heights, obs, minh);
@@ -62,7 +63,7 @@ pub(crate) fn remap_cells<E: AsRef<[u32]>>(
 /// in the order of its blocks' lanes, and the table's slots.
 struct Group<'a> {
     offsets: &'a [u32],
-    places: &'a [u8; GROUP_CELLS],
+    places: &'a [u8],
     slots: &'a [u32],
 }
 
