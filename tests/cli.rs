@@ -903,3 +903,27 @@ fn dataset_input_errors_name_the_file_and_the_problem() {
         "{err}"
     );
 }
+
+/// An error with a cause keeps it: the CLI prints the whole chain, context first, on one line.
+/// A corrupt stats file of a done scan is named by the dataset's context, and the JSON
+/// parser's own message follows it.
+#[test]
+fn a_nested_cause_reaches_the_error_message() {
+    let t = tempfile::tempdir().unwrap();
+    let root = t.path().join("sim");
+    simulate(&root, 1, 31);
+    let out = t.path().join("ds");
+    ok(&["dataset", s(&root), "-o", s(&out)]);
+    let stats = out.join("sequences/00/stats/000000.json");
+    std::fs::write(&stats, "{ not json").unwrap();
+    let err = fails(&["dataset", s(&root), "-o", s(&out)]);
+    let context = format!("{}: not a stats file: ", stats.display());
+    let at = err
+        .find(&context)
+        .unwrap_or_else(|| panic!("no context in: {err}"));
+    let cause = err[at + context.len()..].trim();
+    assert!(
+        cause.contains("line 1 column"),
+        "the parser's message is not there: {err}"
+    );
+}

@@ -9,33 +9,38 @@
 //! - min observed height within 2e-6 m (one f32 rounding of a height up to ~10 m) of the
 //!   reference minimum, over the same strict / loose ray sets.
 
+// Test code runs hosted, with threads and collections: `std` is the natural spelling here
+// (gridcore's own code keeps to `core`).
+#![allow(clippy::std_instead_of_core)]
+
 mod encoding;
-#[path = "../common/labels.rs"]
+#[path = "../../../tests/common/labels.rs"]
 mod labels;
 mod no_panic;
 mod parallel;
-mod realistic;
 mod reference;
 mod strategies;
 
 use gridcore::{
-    GridMapper, Layer, MapperConfig, PointLayout, StridedPoints, CELLS, COLS, LAYERS_LEN,
-    SCRATCH_LEN,
+    GridMapper, Layer, MapperConfig, OwnedMapper, PointLayout, SharedLut, StridedPoints, CELLS,
+    COLS, LAYERS_LEN, SCRATCH_LEN,
 };
 use proptest::prelude::*;
-use semgrid::mapper::{build_lut, Mapper, SharedLut};
 use std::sync::OnceLock;
 use strategies::{height_offset, kitti_bytes, point_set};
 
+/// The polar table, built once for all tests of this binary.
 fn lut() -> SharedLut {
     static LUT: OnceLock<SharedLut> = OnceLock::new();
-    LUT.get_or_init(|| build_lut(gridcore::PolarConfig::default()).expect("lut"))
+    LUT.get_or_init(|| gridcore::shared_lut(gridcore::PolarConfig::default()).expect("lut"))
         .clone()
 }
 
-fn mapper(mode: gridcore::Mode, offset: f32) -> Mapper {
+/// gridcore's owned mapper in `mode`, sharing the one table.
+fn mapper(mode: gridcore::Mode, offset: f32) -> OwnedMapper {
     let cfg = MapperConfig::default().with_height_offset(offset);
-    Mapper::with_lut(mode, cfg, (mode == gridcore::Mode::Polar).then(lut)).expect("mapper")
+    OwnedMapper::with_optional_lut(mode, cfg, (mode == gridcore::Mode::Polar).then(lut))
+        .expect("mapper")
 }
 
 fn bits(v: f32) -> u32 {

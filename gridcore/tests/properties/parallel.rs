@@ -87,9 +87,10 @@ proptest! {
             prop_assert_eq!(stats, want_stats);
             prop_assert!(same(&got, &want), "{} parts ({}, {:?}) differ from one", parts, name, mode);
         }
-        // semgrid's rayon path, on a mapper reused from the single-threaded call.
-        single.compute_parallel(&s1, parts).unwrap();
-        prop_assert!(same(single.layers().as_slice(), &want), "rayon, {} parts", parts);
+        // The owned mapper's path (its parts' storage grown on first use), on the mapper reused
+        // from the single-threaded call.
+        single.compute_parallel(&s1, parts, &Threads).unwrap();
+        prop_assert!(same(single.layers().as_slice(), &want), "owned mapper, {} parts", parts);
     }
 }
 

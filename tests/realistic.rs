@@ -1,11 +1,30 @@
-//! Polar against exact on realistic scans: synthetic HDL-64E scans (always) and the real KITTI
+//! Polar against exact on realistic scans, through semgrid's mapper: synthetic HDL-64E scans (always) and the real KITTI
 //! and RELLIS-3D scans in `../shared/data` (skipped with a notice where that folder is absent, a
 //! failure under `CI=true`). The tolerances are the ones docs/accuracy.md states, and its
 //! accuracy table is checked against the figures computed here.
 
-use gridcore::{Mode, StridedPoints};
+use gridcore::{MapperConfig, Mode, StridedPoints};
 use semgrid::accuracy::{polar_error, PolarError};
+use semgrid::mapper::{build_lut, Mapper, SharedLut};
 use std::path::PathBuf;
+use std::sync::OnceLock;
+
+/// The polar table, built once for all tests of this binary.
+fn lut() -> SharedLut {
+    static LUT: OnceLock<SharedLut> = OnceLock::new();
+    LUT.get_or_init(|| build_lut(gridcore::PolarConfig::default()).expect("lut"))
+        .clone()
+}
+
+/// semgrid's mapper in `mode`, sharing the one table.
+fn mapper(mode: Mode) -> Mapper {
+    Mapper::with_lut(
+        mode,
+        MapperConfig::default(),
+        (mode == Mode::Polar).then(lut),
+    )
+    .expect("mapper")
+}
 
 /// Tolerances stated in docs/accuracy.md (the design targets: L1 <= 10 %, masks >= 98 %, >= half of the
 /// co-observed cells within 2 cm).
@@ -40,8 +59,8 @@ fn check(name: &str, e: &PolarError) {
 
 fn compare(bytes: &[u8]) -> PolarError {
     let sp = StridedPoints::from_kitti_bytes(bytes).unwrap();
-    let mut exact = super::mapper(Mode::Exact, 0.0);
-    let mut polar = super::mapper(Mode::Polar, 0.0);
+    let mut exact = mapper(Mode::Exact);
+    let mut polar = mapper(Mode::Polar);
     exact.compute(&sp).unwrap();
     polar.compute(&sp).unwrap();
     polar_error(&exact.layers(), &polar.layers())
@@ -175,5 +194,30 @@ fn polar_is_close_to_exact_on_real_kitti_scans() {
     for path in scans {
         let bytes = semgrid::io::read_scan_bytes(&path).unwrap();
         check(&path.display().to_string(), &compare(&bytes));
+    }
+}
+
+/// semgrid's rayon path (`Mapper::compute_parallel`, what `semgrid bench layers --threads N`
+/// runs) gives the single-threaded layers bit for bit on a realistic scan, in both modes.
+#[test]
+fn rayon_parts_equal_the_single_threaded_call_on_a_simulated_scan() {
+    let cfg = semgrid::simulate::SimConfig::default();
+    let (bytes, _) = semgrid::simulate::generate_scan(&cfg, 3);
+    let points = StridedPoints::from_kitti_bytes(&bytes).unwrap();
+    let bits = |m: &Mapper| {
+        m.layers()
+            .as_slice()
+            .iter()
+            .map(|v| v.to_bits())
+            .collect::<Vec<_>>()
+    };
+    for mode in [Mode::Exact, Mode::Polar] {
+        let mut m = mapper(mode);
+        let stats = m.compute(&points).unwrap();
+        let want = bits(&m);
+        for parts in [2, 3, 7] {
+            assert_eq!(m.compute_parallel(&points, parts).unwrap(), stats);
+            assert!(bits(&m) == want, "{mode:?}, {parts} parts on rayon");
+        }
     }
 }
