@@ -42,7 +42,7 @@ enum Cmd {
 fn main() {
     restore_sigpipe();
     #[cfg(feature = "infer")]
-    semgrid::runtime::log_warnings_to_stderr();
+    gridinfer::log_warnings_to_stderr();
     let result = match Cli::parse().cmd {
         Cmd::Demo(c) => c.run(),
         Cmd::Simulate(c) => c.run(),

@@ -30,24 +30,3 @@ pub fn library() -> Result<PathBuf> {
 pub fn segmenter_options() -> Result<SegmenterOptions> {
     Ok(SegmenterOptions::default().with_runtime_library(library()?))
 }
-
-/// Sends log warnings (gridinfer's fallback from a GPU provider to the CPU) to stderr as
-/// `TARGET: warning: MESSAGE`; a no-op when a logger is already installed.
-pub fn log_warnings_to_stderr() {
-    struct Stderr;
-    impl log::Log for Stderr {
-        fn enabled(&self, m: &log::Metadata<'_>) -> bool {
-            m.level() <= log::Level::Warn
-        }
-        fn log(&self, r: &log::Record<'_>) {
-            if self.enabled(r.metadata()) {
-                eprintln!("{}: warning: {}", r.target(), r.args());
-            }
-        }
-        fn flush(&self) {}
-    }
-    static LOGGER: Stderr = Stderr;
-    if log::set_logger(&LOGGER).is_ok() {
-        log::set_max_level(log::LevelFilter::Warn);
-    }
-}

@@ -143,7 +143,8 @@ pub unsafe extern "C" fn gridcore_segmenter_new(
             (Err(s), _) | (_, Err(s)) => return s,
             (Ok(None), _) => return gridcore_status::NullParameter,
         };
-        warnings_to_stderr();
+        // The fallback warning on stderr, unless the host has a `log` logger of its own.
+        gridinfer::log_warnings_to_stderr();
         let mut options = SegmenterOptions::default()
             .with_provider(provider)
             .with_device_id(device_id)
@@ -324,25 +325,4 @@ pub unsafe extern "C" fn gridcore_segmenter_segment_layers(
         let result = lock(&seg).segment_batch(&views, classes, probabilities);
         result.map_or_else(failed, |()| gridcore_status::Ok)
     })
-}
-
-/// gridinfer's warnings (a GPU provider falling back to the CPU) on stderr, as
-/// `gridinfer: warning: ...`, unless the host program has installed a `log` logger of its own.
-fn warnings_to_stderr() {
-    struct Stderr;
-    impl log::Log for Stderr {
-        fn enabled(&self, m: &log::Metadata<'_>) -> bool {
-            m.level() <= log::Level::Warn
-        }
-        fn log(&self, r: &log::Record<'_>) {
-            if self.enabled(r.metadata()) {
-                eprintln!("{}: warning: {}", r.target(), r.args());
-            }
-        }
-        fn flush(&self) {}
-    }
-    static LOGGER: Stderr = Stderr;
-    if log::set_logger(&LOGGER).is_ok() {
-        log::set_max_level(log::LevelFilter::Warn);
-    }
 }

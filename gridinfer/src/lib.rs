@@ -55,3 +55,26 @@ pub enum Error {
     #[error(transparent)]
     Ort(#[from] ort::Error),
 }
+
+/// Installs a `log` logger that prints warnings (such as a GPU provider falling back to the
+/// CPU) on stderr as `TARGET: warning: MESSAGE`, for programs without a logger of their own;
+/// does nothing where a logger is installed already. gridinfer never calls it itself: the
+/// `semgrid` CLI and the C ABI's segmenter do.
+pub fn log_warnings_to_stderr() {
+    struct Stderr;
+    impl log::Log for Stderr {
+        fn enabled(&self, m: &log::Metadata<'_>) -> bool {
+            m.level() <= log::Level::Warn
+        }
+        fn log(&self, r: &log::Record<'_>) {
+            if self.enabled(r.metadata()) {
+                eprintln!("{}: warning: {}", r.target(), r.args());
+            }
+        }
+        fn flush(&self) {}
+    }
+    static LOGGER: Stderr = Stderr;
+    if log::set_logger(&LOGGER).is_ok() {
+        log::set_max_level(log::LevelFilter::Warn);
+    }
+}
