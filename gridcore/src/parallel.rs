@@ -95,7 +95,7 @@ pub fn parallel_extra_len(mode: Mode, parts: usize, polar: PolarConfig) -> Resul
 }
 
 /// The `extra` storage of an exact-mode part beyond the first: its observability and min
-/// observed height planes and its space for [`order`].
+/// observed height planes and its space for [`order`](crate::exact::order).
 const EXTRA_PER_PART: usize = 3 * CELLS;
 
 /// Values of a polar bin plane.
@@ -210,7 +210,7 @@ impl<E: AsRef<[u32]> + Sync> Task for ScanTask<'_, E> {
     }
 }
 
-/// Where an exact-mode part sorts its points by azimuth (see [`order`]).
+/// Where an exact-mode part sorts its points by azimuth (see [`order`](crate::exact::order)).
 enum RaySpace<'a> {
     /// In the sparse layers' counts, which the part then computes (with their statistics).
     Sparse(Sparse<'a>, ScanStats),

@@ -6,7 +6,7 @@
 //! traffic signs, trees (trunk + crown), bushes, parked cars, trucks and bicycles, standing
 //! people, and moving cars, cyclists and pedestrians (SemanticKITTI moving labels 252-254,
 //! one instance id per object for the whole sequence). The seed also draws the street's
-//! [`Layout`]: road width, parking lanes or none, sidewalk and verge widths, building setback,
+//! `Layout`: road width, parking lanes or none, sidewalk and verge widths, building setback,
 //! cross streets, and how dense vegetation, parking and other ground are, so that different
 //! seeds give different streets, not one street with other objects.
 

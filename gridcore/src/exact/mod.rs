@@ -27,7 +27,7 @@ fn saturated(count: u32) -> u32 {
 pub(crate) const POINTS_PER_PASS: usize = 1 << 31;
 
 /// The rays of the finite points of `points` into the exact dense planes `obs` and `minh`,
-/// whatever they held: as [`GridMapper::compute_exact`] computes them. `space` takes the
+/// whatever they held: as [`GridMapper::compute_exact`](crate::GridMapper::compute_exact) computes them. `space` takes the
 /// points sorted by azimuth; returns how many of its leading values were written.
 pub(crate) fn exact_rays(
     points: &StridedPoints<'_>,

@@ -15,6 +15,10 @@
 //! as scan points. The estimate is rounded to a whole number of rays, as the exact layer counts
 //! them. Heights are the minimum over the overlapping bins of each bin's lowest passing height
 //! (NaN where the rounded count is 0).
+//!
+//! Here: the configuration and the binning both sides share; `table` (the lookup table, built
+//! once), `grid` (a mapper's bin plane, one scan's rays and the suffix pass) and `remap` (the
+//! cells from the bins through the table).
 
 use crate::geometry::{floor_f32, CellIndex, CELLS, CELL_SIZE_M, X_MIN_M, Y_MAX_M};
 use crate::points::{PointChunk, StridedPoints, CHUNK};
