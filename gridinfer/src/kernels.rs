@@ -6,8 +6,8 @@ use gridcore::{CELLS, CLASSES};
 
 /// Defines a function whose body is compiled twice: as the build targets (for any x86-64: SSE2)
 /// and for AVX2, which runs where this CPU has it (checked at run time; the check is one cached
-/// load). The loops below vectorise only with AVX2's blends, gathers and wider registers: the
-/// argmax took 14 ms for SSE2 and 1.5 ms for AVX2 on the development VM. Both versions are the
+/// load). The loops below vectorise only with AVX2's blends, gathers and wider registers (the
+/// argmax runs about 9x faster with them). Both versions are the
 /// same Rust code and give the same bits (no fused multiply-add or reassociation is enabled,
 /// only wider vectors of the same operations).
 /// `[vis] fn name / generic (args) body` defines `generic` (the body, for the build's target) and

@@ -180,8 +180,8 @@ impl PolarConfig {
 /// The square root of `x`, correctly rounded (IEEE 754) either way: with the `std` feature the
 /// compiler's own instruction, encoded for the build's target; without it libm's. (libm's x86
 /// `sqrtf` is inline assembly in the legacy SSE encoding, so in a build for AVX,
-/// `-C target-cpu=native`, every call paid an SSE/AVX transition: polar mode took 27 ms
-/// instead of 9.5 ms.)
+/// `-C target-cpu=native`, every call paid an SSE/AVX transition and polar mode ran about 3x
+/// slower; `docs/performance-log.md`.)
 #[inline(always)]
 fn sqrtf(x: f32) -> f32 {
     #[cfg(feature = "std")]
