@@ -50,9 +50,12 @@ pub(crate) fn remap_cells<E: AsRef<[u32]>>(
         // A whole-array map, which compiles to a plain copy (a loop over the words into a byte
         // array did not always).
         let places = order.map(u32::to_le_bytes);
+        let Ok(places) = <&[u8; GROUP_CELLS]>::try_from(places.as_flattened()) else {
+            return;
+        };
         let group = Group {
             offsets,
-            places: places.as_flattened(),
+            places,
             slots,
         };
         group.remap(weights, heights, obs, minh);
@@ -63,7 +66,7 @@ pub(crate) fn remap_cells<E: AsRef<[u32]>>(
 /// in the order of its blocks' lanes, and the table's slots.
 struct Group<'a> {
     offsets: &'a [u32],
-    places: &'a [u8],
+    places: &'a [u8; GROUP_CELLS],
     slots: &'a [u32],
 }
 
