@@ -145,7 +145,7 @@ enum gridcore_status
    */
   GRIDCORE_STATUS_MODEL = 8,
   /*
-   The model breaks the model contract, version 1 (segmenter; detail as above).
+   The model breaks the model contract, versions 1 and 2 (segmenter; detail as above).
    */
   GRIDCORE_STATUS_CONTRACT = 9,
   /*
@@ -187,7 +187,7 @@ typedef struct gridcore_polar_table gridcore_polar_table;
 
 #if defined(GRIDCORE_INFER)
 /*
- A segmenter: a contract-v1 model in an ONNX Runtime session with its input and output
+ A segmenter: a contract-v1 or v2 model in an ONNX Runtime session with its input and output
  tensors, reused call after call. Opaque handle.
  */
 typedef struct gridcore_segmenter gridcore_segmenter;
@@ -425,7 +425,7 @@ gridcore_status gridcore_last_error_message(char *buf, size_t len, size_t *out_n
 #if defined(GRIDCORE_INFER)
 /*
  Loads the model at `model_path` (a NUL-terminated UTF-8 path) and checks it against the model
- contract, version 1, in ONNX Runtime 1.31 from `ORT_DYLIB_PATH` (the library fetches
+ contract (version 1 or 2), in ONNX Runtime 1.31 from `ORT_DYLIB_PATH` (the library fetches
  nothing: `semgrid` fetches the onnxruntime wheel's library once, or bring your own).
  `provider` is a `GRIDCORE_PROVIDER_*`, `device_id` the GPU, `intra_threads` ONNX Runtime's
  threads (0: all cores), `flags` 0 or `GRIDCORE_SEGMENTER_REQUIRE_GPU`, `tensorrt_cache` a

@@ -290,22 +290,79 @@ fn a_missing_or_foreign_onnx_runtime_is_an_error_naming_it() {
     }
 }
 
+/// Contract version 2 feeds the layers as they are and takes the class ids from the graph: the
+/// committed fixture in both versions (`fixture-m3l-ido-v2.onnx` is the v1 file that
+/// `semgrid_train upgrade` wrapped) gives the same class ids, logits and probabilities, bit
+/// for bit, one scan at a time and in a batch.
+#[test]
+fn contract_v1_and_v2_of_one_model_give_the_same_bits() {
+    let v2 = root().join("models/fixture-m3l-ido-v2.onnx");
+    let mut a = Segmenter::try_new(&fixture_model(), options()).unwrap();
+    let mut b = Segmenter::try_new(&v2, options()).unwrap();
+    assert_eq!((a.contract().version, b.contract().version), (1, 2));
+    assert_eq!(a.contract().normalisation, b.contract().normalisation);
+    let cfg = semgrid::simulate::SimConfig::default();
+    let scans: Vec<Vec<f32>> = [0, 7]
+        .iter()
+        .map(|&k| {
+            let (bin, _) = semgrid::simulate::generate_scan(&cfg, k);
+            let points = gridcore::StridedPoints::from_kitti_bytes(&bin).unwrap();
+            let mut m =
+                semgrid::mapper::Mapper::new(gridcore::Mode::Exact, Default::default()).unwrap();
+            m.compute(&points).unwrap();
+            m.layers().as_slice().to_vec()
+        })
+        .collect();
+    let views: Vec<GridLayers<'_>> = scans.iter().map(|v| GridLayers::new(v).unwrap()).collect();
+    let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    for batch in [&views[..1], &views[..]] {
+        let n = batch.len();
+        let (mut ca, mut cb) = (vec![0u8; n * CELLS], vec![1u8; n * CELLS]);
+        let (mut pa, mut pb) = (
+            vec![0f32; n * CLASSES * CELLS],
+            vec![1f32; n * CLASSES * CELLS],
+        );
+        a.segment_batch(batch, &mut ca, Some(&mut pa)).unwrap();
+        b.segment_batch(batch, &mut cb, Some(&mut pb)).unwrap();
+        assert!(ca == cb, "classes, batch of {n}");
+        assert!(bits(&pa) == bits(&pb), "probabilities, batch of {n}");
+        b.segment_batch(batch, &mut cb, None).unwrap();
+        assert!(ca == cb, "classes without probabilities, batch of {n}");
+    }
+    let (mut la, mut lb) = (vec![0f32; CLASSES * CELLS], vec![1f32; CLASSES * CELLS]);
+    a.logits(&views[1], &mut la).unwrap();
+    b.logits(&views[1], &mut lb).unwrap();
+    assert!(bits(&la) == bits(&lb), "logits");
+}
+
 /// The contract-breaking fixtures of `models/contract/` (made by
 /// `train/python -m semgrid_train.fixtures`, see models/README.md), each with the part of the
 /// message that must name what is wrong.
-const BROKEN: [(&str, &str); 9] = [
+const BROKEN: [(&str, &str); 12] = [
     ("wrong-input-name.onnx", "the input is named \"layers\""),
     ("wrong-output-name.onnx", "the output is named \"scores\""),
     ("wrong-channel-count.onnx", "[N, 5, 501, 1001]"),
     ("wrong-output-shape.onnx", "[N, 12, 501, 1001]"),
     ("missing-contract-key.onnx", "semgrid.contract is missing"),
-    ("contract-version-2.onnx", "contract version 1"),
+    (
+        "contract-version-2.onnx",
+        "the input is named \"grid\"; the contract names it \"layers\"",
+    ),
     (
         "malformed-normalisation.onnx",
         "semgrid.normalisation: not JSON",
     ),
     ("unknown-layer.onnx", "\"elevation\", which is no layer"),
     ("wrong-classes.onnx", "semgrid.classes"),
+    (
+        "v2-classes-not-uint8.onnx",
+        "the output classes is not uint8",
+    ),
+    (
+        "v2-missing-classes.onnx",
+        "contract version 2 has two, classes and logits",
+    ),
+    ("v2-three-channel-input.onnx", "[N, 5, 501, 1001]"),
 ];
 
 #[test]

@@ -1,4 +1,4 @@
-//! The segmenter (feature `infer`): a contract-v1 model run by gridinfer on a mapper's layers
+//! The segmenter (feature `infer`): a contract-v1 or v2 model run by gridinfer on a mapper's layers
 //! or on layers the caller holds. The header declares these functions inside
 //! `#if defined(GRIDCORE_INFER)`; the package built with the feature defines it.
 
@@ -28,7 +28,7 @@ pub const GRIDCORE_PROVIDER_TENSORRT: u32 = 3;
 /// `GRIDCORE_STATUS_PROVIDER` instead of a warning and the CPU.
 pub const GRIDCORE_SEGMENTER_REQUIRE_GPU: u32 = 1;
 
-/// A segmenter: a contract-v1 model in an ONNX Runtime session with its input and output
+/// A segmenter: a contract-v1 or v2 model in an ONNX Runtime session with its input and output
 /// tensors, reused call after call. Opaque handle.
 pub struct gridcore_segmenter {
     _opaque: [u8; 0],
@@ -95,7 +95,7 @@ pub unsafe extern "C" fn gridcore_last_error_message(
 }
 
 /// Loads the model at `model_path` (a NUL-terminated UTF-8 path) and checks it against the model
-/// contract, version 1, in ONNX Runtime 1.31 from `ORT_DYLIB_PATH` (the library fetches
+/// contract (version 1 or 2), in ONNX Runtime 1.31 from `ORT_DYLIB_PATH` (the library fetches
 /// nothing: `semgrid` fetches the onnxruntime wheel's library once, or bring your own).
 /// `provider` is a `GRIDCORE_PROVIDER_*`, `device_id` the GPU, `intra_threads` ONNX Runtime's
 /// threads (0: all cores), `flags` 0 or `GRIDCORE_SEGMENTER_REQUIRE_GPU`, `tensorrt_cache` a

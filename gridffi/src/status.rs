@@ -26,7 +26,7 @@ pub enum gridcore_status {
     /// The model file cannot be read or loaded as an ONNX model (segmenter; the detail from
     /// `gridcore_last_error_message`).
     Model = 8,
-    /// The model breaks the model contract, version 1 (segmenter; detail as above).
+    /// The model breaks the model contract, versions 1 and 2 (segmenter; detail as above).
     Contract = 9,
     /// ONNX Runtime could not be found (`ORT_DYLIB_PATH`) or loaded, or is older than 1.31
     /// (segmenter; detail as above).
@@ -68,7 +68,7 @@ impl gridcore_status {
             gridcore_status::SizeOverflow => "a size computation overflowed",
             gridcore_status::OutOfMemory => "not enough memory for the new object",
             gridcore_status::Model => "the model file cannot be loaded as an ONNX model",
-            gridcore_status::Contract => "the model breaks the model contract (version 1)",
+            gridcore_status::Contract => "the model breaks the model contract (versions 1 and 2)",
             gridcore_status::Runtime => "ONNX Runtime cannot be found, loaded, or is too old",
             gridcore_status::Provider => "the execution provider asked for is not available",
             gridcore_status::Inference => "ONNX Runtime failed while running the model",

@@ -1,12 +1,17 @@
-//! The model contract, version 1: what a semantic grid model's ONNX file must hold, read from
-//! the file and checked.
+//! The model contract, versions 1 and 2: what a semantic grid model's ONNX file must hold, read
+//! from the file and checked.
 //!
-//! One input `grid` `[N, C, 501, 1001]` f32 (N dynamic), one output `logits`
-//! `[N, 12, 501, 1001]` f32, and string metadata: `semgrid.contract` = `1`, `semgrid.backbone`,
+//! Both versions: string metadata `semgrid.contract` (`1` or `2`), `semgrid.backbone`,
 //! `semgrid.inputs` (the C layer names in channel order, comma-separated), `semgrid.normalisation`
 //! (a JSON list of C objects `{"transform": "identity" | "log1p", "mean": m, "std": s}`: the
 //! value fed is `(transform(v) - mean) / std`, NaN becomes 0 after that), `semgrid.classes`
 //! (the 12 class names in id order) and `semgrid.training` (JSON).
+//!
+//! - Version 1: one input `grid` `[N, C, 501, 1001]` f32 (N dynamic), the channels normalised
+//!   by the consumer; one output `logits` `[N, 12, 501, 1001]` f32.
+//! - Version 2: one input `layers` `[N, 5, 501, 1001]` f32, the five layers as gridcore writes
+//!   them (the graph selects and normalises the channels); two outputs, `classes`
+//!   `[N, 501, 1001]` u8 (the argmax) and `logits` `[N, 12, 501, 1001]` f32.
 
 use gridcore::{Layer, CLASSES, CLASS_NAMES, COLS, ROWS};
 
@@ -40,6 +45,8 @@ impl Normalisation {
 /// A model's contract, as read from its file and checked.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Contract {
+    /// The contract version, 1 or 2.
+    pub version: u32,
     /// The layers fed, in channel order.
     pub inputs: Vec<Layer>,
     /// One per channel.
@@ -60,7 +67,7 @@ pub const KEYS: [&str; 6] = [
     "semgrid.training",
 ];
 
-/// One tensor of the graph as the contract sees it: name, element type is f32, shape (-1 for a
+/// One tensor of the graph as the contract sees it: name, element type, shape (-1 for a
 /// dynamic dimension).
 #[derive(Clone, Debug)]
 pub struct Port {
@@ -68,24 +75,29 @@ pub struct Port {
     pub name: String,
     /// Whether its elements are f32.
     pub f32: bool,
+    /// Whether its elements are u8.
+    pub u8: bool,
     /// Its dimensions; -1 where dynamic.
     pub shape: Vec<i64>,
 }
 
 /// Checks a model's ports and metadata (`get(key)` gives a metadata value) against contract
-/// version 1. The error names what is wrong.
+/// version 1 or 2, as its `semgrid.contract` says. The error names what is wrong.
 pub fn check(
     inputs: &[Port],
     outputs: &[Port],
     get: impl Fn(&str) -> Option<String>,
 ) -> Result<Contract, String> {
     let value = |key: &str| get(key).ok_or_else(|| format!("metadata key {key} is missing"));
-    let version = value("semgrid.contract")?;
-    if version.trim() != "1" {
-        return Err(format!(
-            "semgrid.contract is {version:?}; this build reads contract version 1"
-        ));
-    }
+    let version = match value("semgrid.contract")?.trim() {
+        "1" => 1,
+        "2" => 2,
+        other => {
+            return Err(format!(
+                "semgrid.contract is {other:?}; this build reads contract versions 1 and 2"
+            ))
+        }
+    };
     let names = value("semgrid.inputs")?;
     let layers = names
         .split(',')
@@ -111,7 +123,7 @@ pub fn check(
     let classes: Vec<&str> = classes.split(',').map(str::trim).collect();
     if classes != CLASS_NAMES {
         return Err(format!(
-            "semgrid.classes is {classes:?}; contract version 1 needs the 12 classes {CLASS_NAMES:?} in this order"
+            "semgrid.classes is {classes:?}; the contract needs the 12 classes {CLASS_NAMES:?} in this order"
         ));
     }
     let backbone = value("semgrid.backbone")?;
@@ -120,6 +132,20 @@ pub fn check(
         return Err("semgrid.training is not JSON".to_string());
     }
 
+    match version {
+        1 => check_ports_v1(inputs, outputs, layers.len())?,
+        _ => check_ports_v2(inputs, outputs)?,
+    }
+    Ok(Contract {
+        version,
+        inputs: layers,
+        normalisation: norm,
+        backbone,
+        training,
+    })
+}
+
+fn check_ports_v1(inputs: &[Port], outputs: &[Port], channels: usize) -> Result<(), String> {
     let [input] = inputs else {
         return Err(format!(
             "the model has {} inputs; the contract has one, grid",
@@ -132,15 +158,39 @@ pub fn check(
             outputs.len()
         ));
     };
-    let c = layers.len() as i64;
-    check_port(input, "grid", c, "input")?;
-    check_port(output, "logits", CLASSES as i64, "output")?;
-    Ok(Contract {
-        inputs: layers,
-        normalisation: norm,
-        backbone,
-        training,
-    })
+    check_port(input, "grid", channels as i64, "input")?;
+    check_port(output, "logits", CLASSES as i64, "output")
+}
+
+fn check_ports_v2(inputs: &[Port], outputs: &[Port]) -> Result<(), String> {
+    let [input] = inputs else {
+        return Err(format!(
+            "the model has {} inputs; contract version 2 has one, layers",
+            inputs.len()
+        ));
+    };
+    check_port(input, "layers", gridcore::LAYER_COUNT as i64, "input")?;
+    let find = |name: &str| outputs.iter().find(|p| p.name == name);
+    let (Some(classes), Some(logits), 2) = (find("classes"), find("logits"), outputs.len()) else {
+        let names: Vec<&str> = outputs.iter().map(|p| p.name.as_str()).collect();
+        return Err(format!(
+            "the outputs are {names:?}; contract version 2 has two, classes and logits"
+        ));
+    };
+    check_port(logits, "logits", CLASSES as i64, "output")?;
+    if !classes.u8 {
+        return Err("the output classes is not uint8".to_string());
+    }
+    let ok = classes.shape.len() == 3
+        && (classes.shape[0] == -1 || classes.shape[0] > 0)
+        && classes.shape[1..] == [ROWS as i64, COLS as i64];
+    if !ok {
+        return Err(format!(
+            "the output classes has shape {:?}; the contract needs [N, {ROWS}, {COLS}]",
+            classes.shape
+        ));
+    }
+    Ok(())
 }
 
 fn check_port(p: &Port, name: &str, channels: i64, what: &str) -> Result<(), String> {

@@ -1,4 +1,4 @@
-//! gridinfer: semantic grids from gridcore's layers with a contract-v1 model (an ONNX file,
+//! gridinfer: semantic grids from gridcore's layers with a contract-v1 or v2 model (an ONNX file,
 //! DeepLabV3 as the training package exports it) in ONNX Runtime.
 //!
 //! ```no_run

@@ -1,11 +1,11 @@
-//! The segmenter: a contract-v1 model in an ONNX Runtime session, fed gridcore's layers.
+//! The segmenter: a contract-v1 or v2 model in an ONNX Runtime session, fed gridcore's layers.
 
 use crate::contract::{self, Contract, Port};
 use crate::kernels::{argmax_cells, softmax};
 use crate::providers::{choose_provider, Provider};
 use crate::runtime::runtime;
 use crate::Error;
-use gridcore::{GridLayers, CELLS, CLASSES};
+use gridcore::{GridLayers, CELLS, CLASSES, LAYERS_LEN};
 use ort::session::{RunOptions, Session};
 use ort::value::{Tensor, TensorRef, ValueType};
 use std::path::Path;
@@ -86,13 +86,15 @@ impl SegmenterOptions {
     }
 }
 
-/// Runs a contract-v1 model on one scan's layers, or a batch of scans, at a time. The input
+/// Runs a contract-v1 or v2 model on one scan's layers, or a batch of scans, at a time. The input
 /// and output tensors are made once per batch size and reused, so after the first call of a
 /// batch size a call allocates no buffer of grid size.
 pub struct Segmenter {
     session: Session,
     contract: Contract,
-    /// The normalised input, `[batch, C, 501, 1001]`, rewritten per call.
+    /// The normalised input, `[batch, C, 501, 1001]`, rewritten per call (contract v1); for v2
+    /// the layers of a batch of more than one scan, `[batch, 5, 501, 1001]` (one scan's layers
+    /// are fed in place, without a copy), or of [`Segmenter::prepare`].
     input: Vec<f32>,
     /// Per channel: for a `log1p` channel (observability, a count of rays) the normalised value
     /// of every whole count below [`COUNT_TABLE`], computed once by the same `apply` (the
@@ -100,8 +102,12 @@ pub struct Segmenter {
     counts: Vec<Vec<f32>>,
     /// The batch size `input` and `options` are made for.
     batch: usize,
-    /// Run options holding the preallocated `logits` output, `[batch, 12, 501, 1001]`.
+    /// Run options holding the preallocated `logits` output, `[batch, 12, 501, 1001]` (contract
+    /// v1), or the `classes` output, `[batch, 501, 1001]` (v2).
     options: RunOptions<ort::session::HasSelectedOutputs>,
+    /// Contract v2: run options that fetch the logits too (made on the first call that wants
+    /// them, per batch size).
+    options_logits: Option<RunOptions<ort::session::HasSelectedOutputs>>,
     provider: Provider,
 }
 
@@ -161,6 +167,60 @@ fn run_options(batch: usize) -> Result<RunOptions<ort::session::HasSelectedOutpu
         .with_outputs(ort::session::OutputSelector::default().preallocate("logits", logits)))
 }
 
+/// Run options of a contract-v2 model for `batch` scans: `classes` preallocated and fetched,
+/// and with `logits`, those too (else ONNX Runtime does not hand them back).
+fn run_options_v2(
+    batch: usize,
+    logits: bool,
+) -> Result<RunOptions<ort::session::HasSelectedOutputs>, Error> {
+    let allocator = ort::memory::Allocator::default();
+    let classes = Tensor::<u8>::new(&allocator, [batch, gridcore::ROWS, gridcore::COLS])?;
+    let mut outputs = ort::session::OutputSelector::no_default()
+        .with("classes")
+        .preallocate("classes", classes);
+    if logits {
+        let l = Tensor::<f32>::new(&allocator, [batch, CLASSES, gridcore::ROWS, gridcore::COLS])?;
+        outputs = outputs.with("logits").preallocate("logits", l);
+    }
+    Ok(RunOptions::new()?.with_outputs(outputs))
+}
+
+/// One run of a contract-v2 model on `input`, the five layers of `batch` scans (`[batch, 5,
+/// 501, 1001]`, read in place), with the outputs `options` selects; `f` gets the class ids
+/// (`[batch, 501, 1001]`) and the logits (`[batch, 12, 501, 1001]`, empty unless selected).
+fn run_session_v2<R>(
+    session: &mut Session,
+    options: &RunOptions<ort::session::HasSelectedOutputs>,
+    input: &[f32],
+    batch: usize,
+    f: impl FnOnce(&[u8], &[f32]) -> R,
+) -> Result<R, Error> {
+    let shape = [batch, gridcore::LAYER_COUNT, gridcore::ROWS, gridcore::COLS];
+    let input = TensorRef::from_array_view((shape, input))?;
+    let outputs = session.run_with_options(ort::inputs!["layers" => input], options)?;
+    let (_, classes) = outputs["classes"].try_extract_tensor::<u8>()?;
+    if classes.len() != batch * CELLS {
+        return Err(Error::Model(format!(
+            "the model returned {} class ids for {batch} scans, not {batch} x 501 x 1001",
+            classes.len()
+        )));
+    }
+    let logits = match outputs.get("logits") {
+        Some(l) => {
+            let (_, l) = l.try_extract_tensor::<f32>()?;
+            if l.len() != batch * CLASSES * CELLS {
+                return Err(Error::Model(format!(
+                    "the model returned {} logits for {batch} scans, not {batch} x 12 x 501 x 1001",
+                    l.len()
+                )));
+            }
+            l
+        }
+        None => &[],
+    };
+    Ok(f(classes, logits))
+}
+
 /// One run of `session` on `input` (`[batch, channels, 501, 1001]`) with the preallocated
 /// output of `options`; `f` gets the logits, `[batch, 12, 501, 1001]`.
 fn run_session<R>(
@@ -188,6 +248,7 @@ fn port(name: &str, ty: &ValueType) -> Port {
     Port {
         name: name.to_string(),
         f32: ty.tensor_type() == Some(ort::value::TensorElementType::Float32),
+        u8: ty.tensor_type() == Some(ort::value::TensorElementType::Uint8),
         shape: ty.tensor_shape().map(|s| s.to_vec()).unwrap_or_default(),
     }
 }
@@ -226,24 +287,30 @@ impl Segmenter {
                 .map_err(|why| Error::Contract(format!("{}: {why}", path.display())))?
         };
         let c = contract.inputs.len();
+        // The count tables serve the v1 normalisation only (a v2 graph normalises itself).
         let counts: Vec<Vec<f32>> = contract
             .normalisation
             .iter()
             .map(|n| {
-                if n.log1p {
+                if n.log1p && contract.version == 1 {
                     (0..COUNT_TABLE).map(|k| n.apply(k as f32)).collect()
                 } else {
                     Vec::new()
                 }
             })
             .collect();
+        let (input, options) = match contract.version {
+            1 => (vec![0.0; c * CELLS], run_options(1)?),
+            _ => (Vec::new(), run_options_v2(1, false)?),
+        };
         Ok(Self {
             session,
             contract,
-            input: vec![0.0; c * CELLS],
+            input,
             counts,
             batch: 1,
-            options: run_options(1)?,
+            options,
+            options_logits: None,
             provider,
         })
     }
@@ -262,10 +329,33 @@ impl Segmenter {
     /// size changes).
     fn set_batch(&mut self, batch: usize) -> Result<(), Error> {
         if batch != self.batch {
-            self.options = run_options(batch)?;
-            self.input
-                .resize(batch * self.contract.inputs.len() * CELLS, 0.0);
+            if self.contract.version == 1 {
+                self.options = run_options(batch)?;
+                self.input
+                    .resize(batch * self.contract.inputs.len() * CELLS, 0.0);
+            } else {
+                self.options = run_options_v2(batch, false)?;
+                self.options_logits = None;
+            }
             self.batch = batch;
+        }
+        Ok(())
+    }
+
+    /// Contract v2: makes the run options for this batch size that fetch the logits too.
+    fn make_logits_options(&mut self) -> Result<(), Error> {
+        if self.options_logits.is_none() {
+            self.options_logits = Some(run_options_v2(self.batch, true)?);
+        }
+        Ok(())
+    }
+
+    /// Contract v2: the layers of `batch` into the reused input buffer, scan after scan.
+    fn copy_batch(&mut self, batch: &[GridLayers<'_>]) -> Result<(), Error> {
+        self.set_batch(batch.len())?;
+        self.input.resize(batch.len() * LAYERS_LEN, 0.0);
+        for (layers, dst) in batch.iter().zip(self.input.chunks_exact_mut(LAYERS_LEN)) {
+            dst.copy_from_slice(layers.as_slice());
         }
         Ok(())
     }
@@ -273,6 +363,9 @@ impl Segmenter {
     /// Normalises the contract's channels of each scan of `batch` into the reused input
     /// buffer, scan after scan.
     fn prepare_batch(&mut self, batch: &[GridLayers<'_>]) -> Result<(), Error> {
+        if self.contract.version != 1 {
+            return self.copy_batch(batch);
+        }
         self.set_batch(batch.len())?;
         let c = self.contract.inputs.len();
         for (layers, scan) in batch.iter().zip(self.input.chunks_exact_mut(c * CELLS)) {
@@ -295,13 +388,26 @@ impl Segmenter {
         Ok(())
     }
 
-    /// Normalises the contract's channels of `layers` into the reused input buffer (one scan).
+    /// Normalises the contract's channels of `layers` into the reused input buffer (one scan);
+    /// for a contract-v2 model, which normalises them itself, copies the layers there. (The
+    /// calls that segment feed a v2 model the caller's layers in place; this is for timing a
+    /// bare run, [`Segmenter::run_prepared`].)
     pub fn prepare(&mut self, layers: &GridLayers<'_>) -> Result<(), Error> {
         self.prepare_batch(std::slice::from_ref(layers))
     }
 
-    /// Runs the model on the prepared input; `f` gets the logits, `[batch, 12, 501, 1001]`.
+    /// Runs the model on the prepared input; `f` gets the logits, `[batch, 12, 501, 1001]` (a
+    /// contract-v2 model fetches only its class ids here, and `f` gets an empty slice).
     pub fn run_prepared<R>(&mut self, f: impl FnOnce(&[f32]) -> R) -> Result<R, Error> {
+        if self.contract.version != 1 {
+            return run_session_v2(
+                &mut self.session,
+                &self.options,
+                &self.input,
+                self.batch,
+                |_, l| f(l),
+            );
+        }
         run_session(
             &mut self.session,
             &self.options,
@@ -319,6 +425,16 @@ impl Segmenter {
                 out.len()
             )));
         };
+        if self.contract.version != 1 {
+            self.set_batch(1)?;
+            self.make_logits_options()?;
+            let Some(options) = &self.options_logits else {
+                return Err(Error::Model("no run options for the logits".into()));
+            };
+            return run_session_v2(&mut self.session, options, layers.as_slice(), 1, |_, l| {
+                out.copy_from_slice(l)
+            });
+        }
         self.prepare(layers)?;
         self.run_prepared(|l| out.copy_from_slice(l))
     }
@@ -361,6 +477,9 @@ impl Segmenter {
                 }
             },
         };
+        if self.contract.version != 1 {
+            return self.segment_batch_v2(batch, classes, probabilities);
+        }
         self.prepare_batch(batch)?;
         self.run_prepared(|logits| {
             let scans = logits
@@ -375,6 +494,48 @@ impl Segmenter {
                             argmax_cells(l, c);
                             softmax(l, p);
                         })
+                }
+            }
+        })
+    }
+
+    /// [`Segmenter::segment_batch`] of a contract-v2 model: one scan's layers fed in place (a
+    /// tensor over the caller's memory), a batch of several copied into one input; the class
+    /// ids from the model's own `classes` output, and its logits fetched only for
+    /// probabilities.
+    fn segment_batch_v2(
+        &mut self,
+        batch: &[GridLayers<'_>],
+        classes: &mut [u8],
+        probabilities: Option<&mut [f32]>,
+    ) -> Result<(), Error> {
+        let n = batch.len();
+        if n > 1 {
+            self.copy_batch(batch)?;
+        } else {
+            self.set_batch(1)?;
+        }
+        let with_logits = probabilities.is_some();
+        if with_logits {
+            self.make_logits_options()?;
+        }
+        let options = match (&self.options_logits, with_logits) {
+            (Some(o), true) => o,
+            (None, true) => return Err(Error::Model("no run options for the logits".into())),
+            (_, false) => &self.options,
+        };
+        let input: &[f32] = match batch {
+            [one] => one.as_slice(),
+            _ => &self.input,
+        };
+        run_session_v2(&mut self.session, options, input, n, |c, l| {
+            classes.copy_from_slice(c);
+            if let Some(p) = probabilities {
+                for (l, p) in l
+                    .chunks_exact(CLASSES * CELLS)
+                    .zip(p.chunks_exact_mut(CLASSES * CELLS))
+                {
+                    softmax(l, p);
                 }
             }
         })

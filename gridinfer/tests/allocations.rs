@@ -1,6 +1,9 @@
 //! What one scan allocates once the segmenter is warm, counted by a global allocator: no
 //! buffer of grid size (the input, output and argmax scratch are made once), and how many
-//! small allocations ort still makes per run; the same for a batch with probabilities.
+//! small allocations ort still makes per run; the same for a batch with probabilities. Both
+//! contract versions; and a contract-v2 segmenter never makes a buffer the size of the layers
+//! for one scan (it feeds the caller's layers in place), where a v1 one must (its normalised
+//! input).
 
 mod common;
 
@@ -34,19 +37,50 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
+fn reset() {
+    for c in [&COUNT, &LARGEST, &BYTES] {
+        c.store(0, Ordering::Relaxed);
+    }
+}
+
 #[test]
 fn a_warm_segmenter_allocates_no_grid_sized_buffer_per_scan() {
-    let model = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../models/fixture-m3l-ido.onnx"
-    );
-    let mut seg =
-        gridinfer::Segmenter::try_new(model.as_ref(), common::options().with_intra_threads(1))
-            .unwrap();
+    for (file, version) in [("fixture-m3l-ido.onnx", 1), ("fixture-m3l-ido-v2.onnx", 2)] {
+        per_scan(file, version);
+    }
+}
+
+fn per_scan(file: &str, version: u32) {
+    let model = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../models")
+        .join(file);
+    let options = common::options().with_intra_threads(1);
     let values = vec![1.0f32; gridcore::LAYERS_LEN];
     let layers = gridcore::GridLayers::new(&values).unwrap();
     let mut out = vec![0u8; gridcore::CELLS];
-    seg.segment(&layers, &mut out).unwrap(); // warm-up
+    // The segmenter made and its first scan: a v1 model's normalised input is a buffer of the
+    // layers' size; a v2 model is fed the layers themselves.
+    reset();
+    ON.store(true, Ordering::Relaxed);
+    let mut seg = gridinfer::Segmenter::try_new(&model, options).unwrap();
+    assert_eq!(seg.contract().version, version);
+    seg.segment(&layers, &mut out).unwrap();
+    ON.store(false, Ordering::Relaxed);
+    let largest = LARGEST.load(Ordering::Relaxed);
+    eprintln!("{file}: the largest allocation while made and on its first scan: {largest} bytes");
+    let layers_bytes = gridcore::LAYERS_LEN * 4;
+    if version == 1 {
+        assert!(
+            largest >= layers_bytes,
+            "{file}: no input buffer ({largest} bytes)"
+        );
+    } else {
+        assert!(
+            largest < layers_bytes,
+            "{file}: a {largest}-byte buffer for one scan"
+        );
+    }
+    reset();
     ON.store(true, Ordering::Relaxed);
     for _ in 0..3 {
         seg.segment(&layers, &mut out).unwrap();
@@ -57,7 +91,7 @@ fn a_warm_segmenter_allocates_no_grid_sized_buffer_per_scan() {
         BYTES.load(Ordering::Relaxed) / 3,
         LARGEST.load(Ordering::Relaxed),
     );
-    eprintln!("per scan: {n} Rust allocations, {bytes} bytes, the largest {largest} bytes");
+    eprintln!("{file}: per scan: {n} Rust allocations, {bytes} bytes, the largest {largest} bytes");
     // A grid plane is 2 MB (f32) or 0.5 MB (u8): nothing near that may be allocated per scan.
     assert!(largest < 64 * 1024, "a {largest}-byte allocation per scan");
 
@@ -76,6 +110,6 @@ fn a_warm_segmenter_allocates_no_grid_sized_buffer_per_scan() {
     }
     ON.store(false, Ordering::Relaxed);
     let largest = LARGEST.load(Ordering::Relaxed);
-    eprintln!("per batch of 2 with probabilities: the largest allocation {largest} bytes");
+    eprintln!("{file}: per batch of 2 with probabilities: the largest allocation {largest} bytes");
     assert!(largest < 64 * 1024, "a {largest}-byte allocation per batch");
 }

@@ -1,4 +1,4 @@
-"""``python -m semgrid_train``: train, export, predict, bench-loader."""
+"""``python -m semgrid_train``: train, export, upgrade, predict, bench-loader."""
 
 from __future__ import annotations
 
@@ -27,7 +27,8 @@ def seqs_arg(s: str):
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m semgrid_train", description=(
         "Train semgrid's DeepLabV3 models on datasets written by `semgrid dataset`, export them as "
-        "contract-v1 ONNX files, and predict semantic grids with them."))
+        "ONNX files of the model contract (version 1, or 2), upgrade v1 files to v2, and predict semantic "
+        "grids with them."))
     sub = p.add_subparsers(dest="cmd", required=True)
 
     t = sub.add_parser("train", help="train a model on a semgrid dataset", description=(
@@ -86,17 +87,36 @@ def parser() -> argparse.ArgumentParser:
                    help="scans (evenly spread over the training split) for the normalisation statistics")
     t.add_argument("--resume", action="store_true", help="continue RUN/checkpoint.pt")
 
-    e = sub.add_parser("export", help="export a checkpoint as a contract-v1 ONNX file", description=(
-        "Export a checkpoint as a contract-v1 ONNX file, then check it with onnxruntime against PyTorch on "
-        "random input and, with --check-data, on a real scan; prints the max abs logit error and fails above "
-        "--tolerance. The file is written only when every check passes."))
+    e = sub.add_parser("export", help="export a checkpoint as a contract ONNX file", description=(
+        "Export a checkpoint as an ONNX file of the model contract, version 1, or with --contract 2 version 2 "
+        "(the graph takes the five raw layers, normalises them itself and returns uint8 `classes` beside "
+        "`logits`; ONNX Runtime's CPU provider runs it slower than semgrid runs version 1, see "
+        "docs/training.md). Then check it with onnxruntime against PyTorch on random input and on a real scan (the "
+        "checkpoint's dataset, or --check-data): prints the max abs logit error and the share of cells whose "
+        "class equals PyTorch's argmax, and fails above --tolerance or below 100 %. The file is written only "
+        "when every check passes."))
     e.add_argument("checkpoint")
     e.add_argument("-o", "--out", required=True, help="the .onnx file")
     e.add_argument("--check-data", help="dataset root whose first scan of the validation sequences is "
                                         "the real check input (default: the checkpoint's dataset, if present)")
     e.add_argument("--tolerance", type=float, default=1e-3)
     e.add_argument("--opset", type=int, default=18)
+    e.add_argument("--contract", type=int, default=1, choices=(1, 2), help="model contract version (default 1)")
     e.add_argument("--name", help="semgrid.backbone value (default: the checkpoint's backbone)")
+
+    u = sub.add_parser("upgrade", help="wrap a contract-v1 ONNX file as contract v2, without retraining",
+                       description=(
+        "Wrap a contract-v1 model in the nodes that contract v2 puts inside the graph: the input `layers` "
+        "[N, 5, 501, 1001] (the five raw layers), the channel selection, the normalisation and NaN -> 0 on the "
+        "input side, and the output `classes` [N, 501, 1001] uint8 (the argmax, ties to the lower id) beside "
+        "`logits`. Weights and metadata are kept; semgrid.contract becomes 2. The result is checked against "
+        "the v1 file on random layers and on every --check-layers file: its classes must equal the v1 argmax "
+        "in 100 % of cells and its logits agree within --tolerance. The file is written only then."))
+    u.add_argument("model", help="the contract-v1 .onnx file")
+    u.add_argument("-o", "--out", required=True, help="the contract-v2 .onnx file to write")
+    u.add_argument("--check-layers", action="append", metavar="FILE",
+                   help="a (5, 501, 1001) layers file (.npy / .npz) to check on too; repeatable")
+    u.add_argument("--tolerance", type=float, default=1e-5)
 
     r = sub.add_parser("predict", help="predict semantic grids with an ONNX model", description=(
         "Predict the semantic grid of every layers file (.npy or .npz) under LAYERS_DIR with a contract-v1 "
@@ -135,6 +155,10 @@ def main(argv=None) -> int:
             from .export import export
 
             export(args)
+        elif args.cmd == "upgrade":
+            from .upgrade import upgrade
+
+            upgrade(args)
         elif args.cmd == "predict":
             from .predict import predict_dir
 

@@ -1,12 +1,21 @@
-"""The model contract, version 1: what an exported ONNX file must hold.
+"""The model contract, versions 1 and 2: what an exported ONNX file must hold.
 
-One input ``grid`` ``[N, C, 501, 1001]`` float32 (N dynamic), one output ``logits``
-``[N, 12, 501, 1001]`` float32 in the class order below, opset >= 17, and these string
-metadata keys: ``semgrid.contract`` ("1"), ``semgrid.backbone``, ``semgrid.inputs`` (layer
-names in channel order, comma-separated), ``semgrid.normalisation`` (JSON list, one
-``{"transform", "mean", "std"}`` per channel), ``semgrid.classes`` (the 12 class names in id
-order, comma-separated) and ``semgrid.training`` (JSON). A consumer refuses a file that breaks
-any of this, naming what is wrong: :func:`check` does that here.
+Both: opset >= 17 and these string metadata keys: ``semgrid.contract`` ("1" or "2"),
+``semgrid.backbone``, ``semgrid.inputs`` (layer names in channel order, comma-separated),
+``semgrid.normalisation`` (JSON list, one ``{"transform", "mean", "std"}`` per channel),
+``semgrid.classes`` (the 12 class names in id order, comma-separated) and ``semgrid.training``
+(JSON).
+
+- Version 1: one input ``grid`` ``[N, C, 501, 1001]`` float32 (N dynamic), the channels of
+  ``semgrid.inputs`` normalised by the consumer; one output ``logits`` ``[N, 12, 501, 1001]``
+  float32 in the class order below.
+- Version 2: one input ``layers`` ``[N, 5, 501, 1001]`` float32, all five layers as gridcore
+  writes them (raw units, NaN for empty): the graph selects and normalises the channels
+  itself; two outputs, ``classes`` ``[N, 501, 1001]`` uint8 (the argmax of the logits, ties to
+  the lower id) and ``logits`` ``[N, 12, 501, 1001]`` float32.
+
+A consumer refuses a file that breaks any of this, naming what is wrong: :func:`check` does
+that here.
 """
 
 from __future__ import annotations
@@ -50,6 +59,9 @@ IGNORE = 255
 INPUT_NAME = "grid"
 OUTPUT_NAME = "logits"
 VERSION = "1"
+VERSIONS = ("1", "2")
+V2_INPUT_NAME = "layers"
+CLASSES_NAME = "classes"
 MIN_OPSET = 17
 TRANSFORMS = ("identity", "log1p")
 
@@ -68,12 +80,13 @@ class ContractError(ValueError):
 
 @dataclass(frozen=True)
 class Contract:
-    """What a contract-v1 file says about itself."""
+    """What a contract file (version 1 or 2) says about itself."""
 
     backbone: str
     inputs: tuple[str, ...]
     normalisation: tuple[dict, ...]
     training: dict
+    version: str = VERSION
 
     @property
     def channels(self) -> int:
@@ -85,10 +98,10 @@ class Contract:
         return [LAYER_NAMES.index(n) for n in self.inputs]
 
 
-def metadata(backbone: str, inputs, normalisation, training: dict) -> dict[str, str]:
-    """The metadata_props of a contract-v1 file, all strings."""
+def metadata(backbone: str, inputs, normalisation, training: dict, version: str = VERSION) -> dict[str, str]:
+    """The metadata_props of a contract file (version 1 unless given), all strings."""
     return {
-        KEY_CONTRACT: VERSION,
+        KEY_CONTRACT: version,
         KEY_BACKBONE: backbone,
         KEY_INPUTS: ",".join(inputs),
         KEY_NORMALISATION: json.dumps(list(normalisation)),
@@ -105,19 +118,35 @@ def _dims_ok(dims, channels) -> bool:
     return (not isinstance(n, int) or n > 0) and c == channels and h == ROWS and w == COLS
 
 
-def check(meta: dict[str, str], inputs: list[tuple[str, list]], outputs: list[tuple[str, list]],
-          opset: int | None = None) -> Contract:
-    """Validates a model's metadata, input and output names and shapes against contract v1.
+def _port(p) -> tuple[str, list, str]:
+    """``(name, dims)`` or ``(name, dims, dtype)``; the element type defaults to float32."""
+    return (p[0], p[1], p[2]) if len(p) > 2 else (p[0], p[1], "float32")
 
-    ``inputs`` and ``outputs`` are ``(name, dims)`` pairs, dims being ints or, for a dynamic
-    dimension, a string or None. Returns the parsed contract or raises :class:`ContractError`
-    naming the first problem found.
+
+def _dims3_ok(dims) -> bool:
+    """Whether ``dims`` read ``[N, 501, 1001]``."""
+    if len(dims) != 3:
+        return False
+    n, h, w = dims
+    return (not isinstance(n, int) or n > 0) and h == ROWS and w == COLS
+
+
+def check(meta: dict[str, str], inputs: list[tuple], outputs: list[tuple],
+          opset: int | None = None) -> Contract:
+    """Validates a model's metadata, input and output names, shapes and element types against
+    contract version 1 or 2 (as its ``semgrid.contract`` says).
+
+    ``inputs`` and ``outputs`` are ``(name, dims)`` or ``(name, dims, dtype)`` tuples, dims being
+    ints or, for a dynamic dimension, a string or None, dtype a NumPy name ("float32", "uint8";
+    float32 when left out). Returns the parsed contract or raises :class:`ContractError` naming
+    the first problem found.
     """
     for key in KEYS:
         if key not in meta:
             raise ContractError(f"metadata key {key} is missing")
-    if meta[KEY_CONTRACT] != VERSION:
-        raise ContractError(f"{KEY_CONTRACT} is {meta[KEY_CONTRACT]!r}, this reader takes {VERSION!r}")
+    version = meta[KEY_CONTRACT]
+    if version not in VERSIONS:
+        raise ContractError(f"{KEY_CONTRACT} is {version!r}, this reader takes {' or '.join(map(repr, VERSIONS))}")
     if opset is not None and opset < MIN_OPSET:
         raise ContractError(f"opset {opset} is below {MIN_OPSET}")
     backbone = meta[KEY_BACKBONE].strip()
@@ -154,47 +183,88 @@ def check(meta: dict[str, str], inputs: list[tuple[str, list]], outputs: list[tu
         raise ContractError(f"{KEY_TRAINING} is not JSON: {e}") from None
     if not isinstance(training, dict):
         raise ContractError(f"{KEY_TRAINING} must be a JSON object")
-    if [n for n, _ in inputs] != [INPUT_NAME]:
-        raise ContractError(f"inputs are {[n for n, _ in inputs]}, expected exactly one named {INPUT_NAME!r}")
-    if not _dims_ok(inputs[0][1], len(names)):
-        raise ContractError(f"input {INPUT_NAME!r} has shape {inputs[0][1]}, expected [N, {len(names)}, {ROWS}, {COLS}] "
-                            f"({len(names)} channels as {KEY_INPUTS} names)")
-    if [n for n, _ in outputs] != [OUTPUT_NAME]:
-        raise ContractError(f"outputs are {[n for n, _ in outputs]}, expected exactly one named {OUTPUT_NAME!r}")
+    inputs, outputs = [_port(p) for p in inputs], [_port(p) for p in outputs]
+    if version == "1":
+        _check_ports_v1(inputs, outputs, len(names))
+    else:
+        _check_ports_v2(inputs, outputs)
+    return Contract(backbone=backbone, inputs=names, normalisation=tuple(norm), training=training, version=version)
+
+
+def _check_ports_v1(inputs, outputs, channels: int) -> None:
+    if [n for n, _, _ in inputs] != [INPUT_NAME]:
+        raise ContractError(f"inputs are {[n for n, _, _ in inputs]}, expected exactly one named {INPUT_NAME!r}")
+    if not _dims_ok(inputs[0][1], channels):
+        raise ContractError(f"input {INPUT_NAME!r} has shape {inputs[0][1]}, expected [N, {channels}, {ROWS}, {COLS}] "
+                            f"({channels} channels as {KEY_INPUTS} names)")
+    if [n for n, _, _ in outputs] != [OUTPUT_NAME]:
+        raise ContractError(f"outputs are {[n for n, _, _ in outputs]}, expected exactly one named {OUTPUT_NAME!r}")
     if not _dims_ok(outputs[0][1], NUM_CLASSES):
         raise ContractError(f"output {OUTPUT_NAME!r} has shape {outputs[0][1]}, expected [N, {NUM_CLASSES}, {ROWS}, {COLS}]")
-    return Contract(backbone=backbone, inputs=names, normalisation=tuple(norm), training=training)
+    for what, (name, _, dtype) in (("input", inputs[0]), ("output", outputs[0])):
+        if dtype != "float32":
+            raise ContractError(f"{what} {name!r} is {dtype}, expected float32")
+
+
+def _check_ports_v2(inputs, outputs) -> None:
+    if [n for n, _, _ in inputs] != [V2_INPUT_NAME]:
+        raise ContractError(f"inputs are {[n for n, _, _ in inputs]}, expected exactly one named {V2_INPUT_NAME!r} "
+                            f"(contract version 2)")
+    name, dims, dtype = inputs[0]
+    if not _dims_ok(dims, len(LAYER_NAMES)):
+        raise ContractError(f"input {name!r} has shape {dims}, expected [N, {len(LAYER_NAMES)}, {ROWS}, {COLS}] "
+                            f"(all five layers, contract version 2)")
+    if dtype != "float32":
+        raise ContractError(f"input {name!r} is {dtype}, expected float32")
+    by_name = {n: (d, t) for n, d, t in outputs}
+    if len(outputs) != 2 or set(by_name) != {CLASSES_NAME, OUTPUT_NAME}:
+        raise ContractError(f"outputs are {[n for n, _, _ in outputs]}, expected {CLASSES_NAME!r} and {OUTPUT_NAME!r} "
+                            f"(contract version 2)")
+    dims, dtype = by_name[CLASSES_NAME]
+    if not _dims3_ok(dims):
+        raise ContractError(f"output {CLASSES_NAME!r} has shape {dims}, expected [N, {ROWS}, {COLS}]")
+    if dtype != "uint8":
+        raise ContractError(f"output {CLASSES_NAME!r} is {dtype}, expected uint8")
+    dims, dtype = by_name[OUTPUT_NAME]
+    if not _dims_ok(dims, NUM_CLASSES):
+        raise ContractError(f"output {OUTPUT_NAME!r} has shape {dims}, expected [N, {NUM_CLASSES}, {ROWS}, {COLS}]")
+    if dtype != "float32":
+        raise ContractError(f"output {OUTPUT_NAME!r} is {dtype}, expected float32")
+
+
+_ORT_TYPES = {"tensor(float)": "float32", "tensor(uint8)": "uint8", "tensor(float16)": "float16",
+              "tensor(int64)": "int64"}
 
 
 def check_session(session) -> Contract:
     """Validates an ``onnxruntime.InferenceSession`` against the contract (see :func:`check`)."""
     meta = session.get_modelmeta().custom_metadata_map
-    ins = [(i.name, list(i.shape)) for i in session.get_inputs()]
-    outs = [(o.name, list(o.shape)) for o in session.get_outputs()]
-    for (name, _), i in zip(ins, session.get_inputs()):
-        if i.type != "tensor(float)":
-            raise ContractError(f"input {name!r} is {i.type}, expected tensor(float)")
-    for (name, _), o in zip(outs, session.get_outputs()):
-        if o.type != "tensor(float)":
-            raise ContractError(f"output {name!r} is {o.type}, expected tensor(float)")
-    return check(meta, ins, outs)
+    port = lambda p: (p.name, list(p.shape), _ORT_TYPES.get(p.type, p.type))
+    return check(meta, [port(i) for i in session.get_inputs()], [port(o) for o in session.get_outputs()])
 
 
 def check_file(path) -> Contract:
-    """Validates an ONNX file with the ``onnx`` package: metadata, names, shapes, opset."""
+    """Validates an ONNX file with the ``onnx`` package: metadata, names, shapes, types, opset."""
     import onnx
 
     model = onnx.load(str(path), load_external_data=False)
+    return check_model(model)
+
+
+def check_model(model) -> Contract:
+    """Validates an ``onnx.ModelProto`` (see :func:`check_file`)."""
+    import onnx
+
     meta = {p.key: p.value for p in model.metadata_props}
 
-    def dims(value_info):
+    def port(value_info):
         t = value_info.type.tensor_type
-        if t.elem_type != onnx.TensorProto.FLOAT:
-            raise ContractError(f"{value_info.name!r} is not float32")
-        return [d.dim_value if d.HasField("dim_value") else (d.dim_param or None) for d in t.shape.dim]
+        dtype = onnx.helper.tensor_dtype_to_np_dtype(t.elem_type).name if t.elem_type else "undefined"
+        dims = [d.dim_value if d.HasField("dim_value") else (d.dim_param or None) for d in t.shape.dim]
+        return value_info.name, dims, dtype
 
     opset = max((o.version for o in model.opset_import if o.domain in ("", "ai.onnx")), default=None)
     initialisers = {i.name for i in model.graph.initializer}
-    ins = [(i.name, dims(i)) for i in model.graph.input if i.name not in initialisers]
-    outs = [(o.name, dims(o)) for o in model.graph.output]
+    ins = [port(i) for i in model.graph.input if i.name not in initialisers]
+    outs = [port(o) for o in model.graph.output]
     return check(meta, ins, outs, opset)

@@ -1,4 +1,5 @@
-"""Export a checkpoint as a contract-v1 ONNX file and check it against PyTorch."""
+"""Export a checkpoint as a contract ONNX file (version 2 unless asked for 1) and check it
+against PyTorch."""
 
 from __future__ import annotations
 
@@ -12,7 +13,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .contract import COLS, INPUT_NAME, INPUT_SETS, NUM_CLASSES, OUTPUT_NAME, ROWS, check_file, check_session, metadata
+from .contract import (CLASSES_NAME, COLS, INPUT_NAME, INPUT_SETS, LAYER_NAMES, NUM_CLASSES, OUTPUT_NAME, ROWS,
+                       V2_INPUT_NAME, check_file, check_session, metadata)
 from .data import DataError, GridDataset, Manifest
 from .model import build_model
 from .train import load_checkpoint
@@ -65,17 +67,24 @@ def write_onnx(model, channels: int, path: Path, meta: dict, opset: int) -> None
     onnx.save(m, str(path))
 
 
-def compare(model, session, x: np.ndarray) -> float:
-    """Max abs difference of the logits of PyTorch and onnxruntime on ``x``."""
+def compare(model, session, contract, x: np.ndarray, layers: np.ndarray | None = None) -> tuple[float, float]:
+    """Max abs difference of the logits of PyTorch and onnxruntime on the normalised input ``x``,
+    and the share of cells whose class (a version 2 file's ``classes`` output on the raw
+    ``layers``; the argmax of the logits for version 1) equals PyTorch's argmax."""
     with torch.no_grad():
         ref = model(torch.from_numpy(x)).numpy()
-    got = session.run([OUTPUT_NAME], {INPUT_NAME: x})[0]
+    if contract.version == "2":
+        classes, got = session.run([CLASSES_NAME, OUTPUT_NAME], {V2_INPUT_NAME: layers})
+    else:
+        got = session.run([OUTPUT_NAME], {INPUT_NAME: x})[0]
+        classes = got.argmax(axis=1)
     if got.shape != (x.shape[0], NUM_CLASSES, ROWS, COLS):
         raise SystemExit(f"error: onnxruntime returned logits of shape {got.shape} for input {x.shape}")
-    return float(np.abs(ref - got).max())
+    return float(np.abs(ref - got).max()), float((classes == ref.argmax(axis=1)).mean())
 
 
-def real_input(state: dict, check_data: str | None, channels, spec) -> tuple[np.ndarray, str] | None:
+def real_input(state: dict, check_data: str | None, channels, spec) -> tuple[np.ndarray, np.ndarray, str] | None:
+    """The first scan of the check data: its normalised channels, its raw layers, its file."""
     root = check_data or state["config"]["data"]
     try:
         m = Manifest.read(root)
@@ -91,7 +100,9 @@ def real_input(state: dict, check_data: str | None, channels, spec) -> tuple[np.
         return None
     ds = GridDataset(samples[:1], channels, spec)
     x, _ = ds[0]
-    return x.numpy()[None], str(samples[0].layers)
+    from .data import load_layers
+
+    return x.numpy()[None], load_layers(samples[0].layers)[None], str(samples[0].layers)
 
 
 def export(args) -> None:
@@ -103,6 +114,8 @@ def export(args) -> None:
     channels = INPUT_SETS[cfg["inputs"]]
     model = model_from_checkpoint(state)
     meta = metadata(args.name or cfg["backbone"], channels, cfg["normalisation"], training_record(state))
+    if args.contract not in (1, 2):
+        raise SystemExit(f"--contract {args.contract}: versions 1 and 2 exist")
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp_name = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".part", dir=out.parent)
@@ -110,25 +123,38 @@ def export(args) -> None:
     tmp = Path(tmp_name)
     try:
         write_onnx(model, len(channels), tmp, meta, args.opset)
+        if args.contract == 2:
+            import onnx
+
+            from .upgrade import upgrade_model
+
+            onnx.save(upgrade_model(onnx.load(str(tmp))), str(tmp))
         check_file(tmp)
         session = ort.InferenceSession(str(tmp), providers=["CPUExecutionProvider"])
         contract = check_session(session)
-        rng = np.random.default_rng(0)
-        errors = {"random": compare(model, session, rng.standard_normal((2, len(channels), ROWS, COLS), dtype=np.float32))}
+        from .normalise import normalise
+        from .upgrade import random_layers
+
+        raw = random_layers(0, 2)
+        checks = {"random": (normalise(raw[:, contract.layer_indices], contract.normalisation), raw)}
         real = real_input(state, args.check_data, channels, contract.normalisation)
         if real is not None:
-            errors[f"real ({real[1]})"] = compare(model, session, real[0])
-        for what, err in errors.items():
-            print(f"max abs logit error, {what} input: {err:.3e}")
-        worst = max(errors.values())
-        if not worst <= args.tolerance:
-            print(f"error: max abs logit error {worst:.3e} exceeds --tolerance {args.tolerance:g}; "
-                  f"{out} not written", file=sys.stderr)
+            checks[f"real ({real[2]})"] = (real[0], real[1])
+        worst, ok = 0.0, True
+        for what, (x, layers) in checks.items():
+            err, same = compare(model, session, contract, x, layers)
+            print(f"{what} input: max abs logit error {err:.3e}, classes equal PyTorch's argmax in "
+                  f"{same * 100:.4f} % of cells")
+            worst = max(worst, err)
+            ok &= same == 1.0
+        if not worst <= args.tolerance or not ok:
+            print(f"error: max abs logit error {worst:.3e} (--tolerance {args.tolerance:g}) or classes other than "
+                  f"PyTorch's argmax; {out} not written", file=sys.stderr)
             raise SystemExit(1)
         tmp.chmod(0o644)
         os.replace(tmp, out)
     finally:
         tmp.unlink(missing_ok=True)
     size = out.stat().st_size
-    print(f"wrote {out} ({size / 1e6:.2f} MB): backbone {meta['semgrid.backbone']}, inputs {meta['semgrid.inputs']}, "
-          f"{state['iteration']} iterations")
+    print(f"wrote {out} ({size / 1e6:.2f} MB): contract version {args.contract}, backbone {meta['semgrid.backbone']}, "
+          f"inputs {meta['semgrid.inputs']}, {state['iteration']} iterations")

@@ -1,5 +1,5 @@
-"""Prediction with a contract-v1 ONNX file (onnxruntime): layers files in, uint8 class grids
-out, named like their inputs so that ``semgrid eval`` pairs them with the ground truth."""
+"""Prediction with a contract-v1 or v2 ONNX file (onnxruntime): layers files in, uint8 class
+grids out, named like their inputs so that ``semgrid eval`` pairs them with the ground truth."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .contract import INPUT_NAME, OUTPUT_NAME, Contract, check_session
+from .contract import CLASSES_NAME, INPUT_NAME, OUTPUT_NAME, V2_INPUT_NAME, Contract, check_session
 from .data import DataError, load_layers
 from .normalise import normalise
 
@@ -38,13 +38,19 @@ def open_model(path, provider: str = "cpu", threads: int = 0):
 
 def logits(session, contract: Contract, layers: np.ndarray) -> np.ndarray:
     """Logits ``[N, 12, 501, 1001]`` for layers ``[N, 5, 501, 1001]`` (all five layers, as
-    written by ``semgrid dataset``): the contract's channels, normalised by its statistics."""
+    written by ``semgrid dataset``): the contract's channels, normalised by its statistics (by
+    this package for a version 1 file, by the graph for version 2)."""
+    if contract.version == "2":
+        return session.run([OUTPUT_NAME], {V2_INPUT_NAME: np.asarray(layers, dtype=np.float32)})[0]
     x = normalise(layers[:, contract.layer_indices], contract.normalisation)
     return session.run([OUTPUT_NAME], {INPUT_NAME: x})[0]
 
 
 def predict(session, contract: Contract, layers: np.ndarray) -> np.ndarray:
-    """Class ids, uint8 ``[N, 501, 1001]``: the argmax of the logits (ties to the lower id)."""
+    """Class ids, uint8 ``[N, 501, 1001]``: the argmax of the logits (ties to the lower id); a
+    version 2 file's own ``classes`` output."""
+    if contract.version == "2":
+        return session.run([CLASSES_NAME], {V2_INPUT_NAME: np.asarray(layers, dtype=np.float32)})[0]
     return logits(session, contract, layers).argmax(axis=1).astype(np.uint8)
 
 

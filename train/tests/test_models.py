@@ -15,11 +15,13 @@ from semgrid_train.predict import logits, open_model
 MODELS = REPO / "models"
 
 
-@pytest.mark.parametrize("name,limit", [("demo-m3l-ido.onnx", 8_000_000), ("fixture-m3l-ido.onnx", 1_000_000)])
-def test_committed_model_follows_the_contract(name, limit):
+@pytest.mark.parametrize("name,limit,version", [("demo-m3l-ido.onnx", 8_000_000, "1"),
+                                                ("fixture-m3l-ido.onnx", 1_000_000, "1"),
+                                                ("fixture-m3l-ido-v2.onnx", 1_000_000, "2")])
+def test_committed_model_follows_the_contract(name, limit, version):
     path = MODELS / name
     c = check_file(path)
-    assert c.backbone == "m3l" and c.channels == 5
+    assert c.backbone == "m3l" and c.channels == 5 and c.version == version
     assert path.stat().st_size <= limit
     assert c.training["iterations"] > 0 and "seed" in c.training and "tool_versions" in c.training
 
@@ -45,6 +47,15 @@ def compare_with_committed(remade, committed):
     a, b = logits(s1, c1, x), logits(s2, c2, x)
     assert np.abs(a - b).max() <= 1e-4
     assert (a.argmax(1) == b.argmax(1)).mean() >= 0.999
+
+
+def test_the_v2_fixture_is_the_upgrade_of_the_v1_fixture():
+    import onnx
+
+    from semgrid_train.upgrade import upgrade_model
+
+    made = upgrade_model(onnx.load(str(MODELS / "fixture-m3l-ido.onnx"))).SerializeToString()
+    assert made == (MODELS / "fixture-m3l-ido-v2.onnx").read_bytes(), "fixture-m3l-ido-v2.onnx: remake it with upgrade"
 
 
 def test_fixture_is_remade_from_scratch(tmp_path):

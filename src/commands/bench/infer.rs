@@ -40,13 +40,16 @@ impl InferBench {
         let mut seg = gridinfer::Segmenter::try_new(&self.model, self.gpu.options()?)?;
         let mut grid = vec![0u8; gridcore::CELLS];
         seg.segment(&view, &mut grid)?;
+        // The input of the bare run (contract 1: the normalised channels, as the call above left
+        // them; contract 2: a copy of the layers, which the call itself feeds in place).
+        seg.prepare(&view)?;
         seg.run_prepared(|_| ())?;
         let (mut full, mut bare) = (Vec::new(), Vec::new());
         for _ in 0..self.reps.max(1) {
             let (r, ms) = time_ms(|| seg.segment(&view, &mut grid));
             r?;
             full.push(ms);
-            // The same session on the input the call above prepared, nothing around it.
+            // The same session on the prepared input, nothing around it.
             let (r, ms) = time_ms(|| seg.run_prepared(|_| ()));
             r?;
             bare.push(ms);

@@ -36,14 +36,24 @@ impl PipelineBench {
         mapper.compute(&points)?;
         seg.logits(&mapper.layers(), &mut logits)?;
         let mut stages: [Vec<f64>; 4] = Default::default();
+        // Contract 2: the normalisation and the argmax are inside the model's run, which is
+        // timed as the segmenter runs it (the layers fed in place, the class ids copied out).
+        let v2 = seg.contract().version == 2;
         for rep in 0..=self.reps.max(1) {
             let (r, layers_ms) = time_ms(|| mapper.compute(&points));
             r?;
-            let (r, norm_ms) = time_ms(|| seg.prepare(&mapper.layers()));
-            r?;
-            let (r, run_ms) = time_ms(|| seg.run_prepared(|_| ()));
-            r?;
-            let (_, argmax_ms) = time_ms(|| gridinfer::argmax(&logits, &mut grid));
+            let (norm_ms, run_ms, argmax_ms) = if v2 {
+                let (r, run_ms) = time_ms(|| seg.segment(&mapper.layers(), &mut grid));
+                r?;
+                (0.0, run_ms, 0.0)
+            } else {
+                let (r, norm_ms) = time_ms(|| seg.prepare(&mapper.layers()));
+                r?;
+                let (r, run_ms) = time_ms(|| seg.run_prepared(|_| ()));
+                r?;
+                let (_, argmax_ms) = time_ms(|| gridinfer::argmax(&logits, &mut grid));
+                (norm_ms, run_ms, argmax_ms)
+            };
             if rep > 0 {
                 for (s, v) in stages
                     .iter_mut()
@@ -54,6 +64,9 @@ impl PipelineBench {
             }
         }
         let med: Vec<f64> = stages.iter_mut().map(|s| spread(s).0).collect();
+        if v2 {
+            println!("contract 2: normalisation and argmax run inside the model (run_ms)");
+        }
         println!(
             "pipeline model={} provider={} points={} layers_ms={:.3} normalise_ms={:.3} run_ms={:.3} argmax_ms={:.3} total_ms={:.3}",
             semgrid::pipeline::model_name(&self.model),

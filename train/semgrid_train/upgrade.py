@@ -1,0 +1,172 @@
+"""Contract v1 to v2 without retraining: the v1 graph wrapped in the input-side and output-side
+nodes that version 2 puts inside the model.
+
+The input side takes ``layers`` ``[N, 5, 501, 1001]`` (all five layers, raw, NaN for empty),
+gathers the channels of ``semgrid.inputs``, applies ``semgrid.normalisation`` (``log1p`` as
+``Log(1 + v)`` where a channel asks for it, then ``(v - mean) / std``) in float64 and rounds to
+float32 once, as the version 1 consumers do, and turns NaN into 0; the result is what the v1
+graph took as ``grid``. The output side adds ``classes`` ``[N, 501,
+1001]`` uint8, the argmax over the 12 logits (ONNX ``ArgMax`` keeps the first maximum: ties go
+to the lower id), beside ``logits``. Weights and metadata are kept; ``semgrid.contract``
+becomes ``2``.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from .contract import (CLASSES_NAME, COLS, INPUT_NAME, KEY_CONTRACT, LAYER_NAMES, NUM_CLASSES, OUTPUT_NAME, ROWS,
+                       V2_INPUT_NAME, ContractError, check_model)
+from .normalise import normalise
+
+log = logging.getLogger("semgrid_train")
+
+# The v1 graph's input, renamed inside the v2 graph so that `layers` can take its place.
+INNER = "semgrid_v1_grid"
+
+
+def upgrade_model(model):
+    """A contract-v2 ``onnx.ModelProto`` from a contract-v1 one (which it checks first)."""
+    import onnx
+    from onnx import TensorProto, helper, numpy_helper
+
+    contract = check_model(model)
+    if contract.version != "1":
+        raise ContractError(f"{KEY_CONTRACT} is {contract.version!r}: only a version 1 file can be upgraded")
+    m = onnx.ModelProto()
+    m.CopyFrom(model)
+    g = m.graph
+    for node in g.node:
+        for k, name in enumerate(node.input):
+            if name == INPUT_NAME:
+                node.input[k] = INNER
+    inputs = [i for i in g.input if i.name != INPUT_NAME]
+    del g.input[:]
+    g.input.extend([helper.make_tensor_value_info(V2_INPUT_NAME, TensorProto.FLOAT,
+                                                  ["N", len(LAYER_NAMES), ROWS, COLS])] + inputs)
+
+    c = contract.channels
+    norm = contract.normalisation
+    per_channel = lambda values, dtype=np.float64: np.array(values, dtype=dtype).reshape(1, c, 1, 1)
+    consts = {
+        "semgrid_v2_channels": np.array(contract.layer_indices, dtype=np.int64),
+        "semgrid_v2_one": np.array(1.0, dtype=np.float64),
+        "semgrid_v2_zero": np.array(0.0, dtype=np.float32),
+        "semgrid_v2_log1p": per_channel([n["transform"] == "log1p" for n in norm], np.bool_),
+        "semgrid_v2_mean": per_channel([n["mean"] for n in norm]),
+        "semgrid_v2_std": per_channel([n["std"] for n in norm]),
+    }
+    g.initializer.extend(numpy_helper.from_array(v, k) for k, v in consts.items())
+    # The arithmetic in float64, rounded once: the bits the v1 consumers feed.
+    nodes = [helper.make_node("Gather", [V2_INPUT_NAME, "semgrid_v2_channels"], ["semgrid_v2_selected"], axis=1),
+             helper.make_node("Cast", ["semgrid_v2_selected"], ["semgrid_v2_raw"], to=TensorProto.DOUBLE)]
+    raw = "semgrid_v2_raw"
+    if any(n["transform"] == "log1p" for n in norm):
+        nodes += [
+            helper.make_node("Add", [raw, "semgrid_v2_one"], ["semgrid_v2_plus1"]),
+            helper.make_node("Log", ["semgrid_v2_plus1"], ["semgrid_v2_logs"]),
+            helper.make_node("Where", ["semgrid_v2_log1p", "semgrid_v2_logs", raw], ["semgrid_v2_transformed"]),
+        ]
+        raw = "semgrid_v2_transformed"
+    nodes += [
+        helper.make_node("Sub", [raw, "semgrid_v2_mean"], ["semgrid_v2_centred"]),
+        helper.make_node("Div", ["semgrid_v2_centred", "semgrid_v2_std"], ["semgrid_v2_scaled64"]),
+        helper.make_node("Cast", ["semgrid_v2_scaled64"], ["semgrid_v2_scaled"], to=TensorProto.FLOAT),
+        helper.make_node("IsNaN", ["semgrid_v2_scaled"], ["semgrid_v2_nan"]),
+        helper.make_node("Where", ["semgrid_v2_nan", "semgrid_v2_zero", "semgrid_v2_scaled"], [INNER]),
+    ]
+    tail = [
+        helper.make_node("ArgMax", [OUTPUT_NAME], ["semgrid_v2_argmax"], axis=1, keepdims=0, select_last_index=0),
+        helper.make_node("Cast", ["semgrid_v2_argmax"], [CLASSES_NAME], to=TensorProto.UINT8),
+    ]
+    body = list(g.node)
+    del g.node[:]
+    g.node.extend(nodes + body + tail)
+    logits = [o for o in g.output if o.name == OUTPUT_NAME]
+    del g.output[:]
+    g.output.extend([helper.make_tensor_value_info(CLASSES_NAME, TensorProto.UINT8, ["N", ROWS, COLS])] + logits)
+    for p in m.metadata_props:
+        if p.key == KEY_CONTRACT:
+            p.value = "2"
+    onnx.checker.check_model(m)
+    check_model(m)
+    return m
+
+
+def compare(v1_session, v1_contract, v2_session, layers: np.ndarray) -> tuple[float, float]:
+    """On ``layers`` ``[N, 5, 501, 1001]``: the share of cells whose v2 ``classes`` equal the
+    argmax of the v1 logits, and the max abs difference of the two files' logits."""
+    x = normalise(layers[:, v1_contract.layer_indices], v1_contract.normalisation)
+    ref = v1_session.run([OUTPUT_NAME], {INPUT_NAME: x})[0]
+    classes, got = v2_session.run([CLASSES_NAME, OUTPUT_NAME], {V2_INPUT_NAME: layers})
+    if classes.shape != (layers.shape[0], ROWS, COLS) or classes.dtype != np.uint8:
+        raise ContractError(f"the upgraded model returned classes {classes.dtype} {classes.shape}")
+    if got.shape != (layers.shape[0], NUM_CLASSES, ROWS, COLS):
+        raise ContractError(f"the upgraded model returned logits {got.shape}")
+    same = float((classes == ref.argmax(axis=1)).mean())
+    return same, float(np.abs(ref - got).max())
+
+
+def random_layers(seed: int, n: int = 1) -> np.ndarray:
+    """Layers with the value ranges of real ones: intensities in [0, 1], heights in metres,
+    whole ray counts, and NaN (no data) in about a third of the cells."""
+    rng = np.random.default_rng(seed)
+    shape = (n, ROWS, COLS)
+    x = np.empty((n, len(LAYER_NAMES), ROWS, COLS), np.float32)
+    x[:, 0] = rng.random(shape)
+    x[:, 1] = rng.normal(-1.0, 0.8, shape)
+    x[:, 2] = x[:, 1] + rng.random(shape)
+    x[:, 3] = rng.integers(0, 200, shape)
+    x[:, 4] = rng.normal(-1.5, 0.5, shape)
+    empty = rng.random(shape) < 0.35
+    for k in (0, 1, 2, 4):
+        x[:, k][empty] = np.nan
+    x[:, 3][empty & (rng.random(shape) < 0.5)] = 0.0
+    return x
+
+
+def upgrade(args) -> None:
+    """``semgrid_train upgrade V1.onnx -o V2.onnx``: wraps, checks on random and (with
+    ``--check-layers``) real layers, and writes the file only when the check passes."""
+    import onnx
+    import onnxruntime as ort
+
+    from .data import load_layers
+    from .predict import open_model
+
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    src, out = Path(args.model), Path(args.out)
+    v1_session, v1_contract = open_model(src)
+    try:
+        v2 = upgrade_model(onnx.load(str(src)))
+    except ContractError as e:
+        raise ContractError(f"{src}: {e}") from None
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp_name = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".part", dir=out.parent)
+    os.close(fd)
+    tmp = Path(tmp_name)
+    try:
+        onnx.save(v2, str(tmp))
+        v2_session = ort.InferenceSession(str(tmp), providers=["CPUExecutionProvider"])
+        checks = {"random layers": random_layers(0, 2)}
+        for f in args.check_layers or []:
+            checks[str(f)] = load_layers(Path(f))[None]
+        for what, layers in checks.items():
+            same, err = compare(v1_session, v1_contract, v2_session, layers)
+            print(f"{what}: classes equal the v1 argmax in {same * 100:.4f} % of cells, max abs logit difference "
+                  f"{err:.2e}")
+            if same < 1.0 or not err <= args.tolerance:
+                print(f"error: the upgraded model differs from {src} (needs 100 % of cells and logits within "
+                      f"--tolerance {args.tolerance:g}); {out} not written", file=sys.stderr)
+                raise SystemExit(1)
+        tmp.chmod(0o644)
+        os.replace(tmp, out)
+    finally:
+        tmp.unlink(missing_ok=True)
+    print(f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB): contract version 2 of {src}")
