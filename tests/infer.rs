@@ -79,14 +79,23 @@ fn predictions_and_logits_equal_the_training_packages() {
     if !training_env() {
         return;
     }
+    // Both contract versions of the fixture, each against the training package on the same file.
+    for model in [
+        fixture_model(),
+        root().join("models/fixture-m3l-ido-v2.onnx"),
+    ] {
+        predictions_and_logits_equal_the_training_packages_with(&model);
+    }
+}
+
+fn predictions_and_logits_equal_the_training_packages_with(model: &Path) {
     let t = tempfile::tempdir().unwrap();
     let layers = layers_dir(t.path());
     let (rust, py) = (t.path().join("pred-rust"), t.path().join("pred-py"));
-    let model = fixture_model();
     run(
         Command::new(env!("CARGO_BIN_EXE_semgrid"))
             .arg("predict")
-            .arg(&model)
+            .arg(model)
             .arg(&layers)
             .arg("-o")
             .arg(&rust)
@@ -96,7 +105,7 @@ fn predictions_and_logits_equal_the_training_packages() {
     run(
         Command::new(root().join("train/python"))
             .args(["-m", "semgrid_train", "predict"])
-            .arg(&model)
+            .arg(model)
             .arg(&layers)
             .arg("-o")
             .arg(&py),
@@ -115,7 +124,7 @@ fn predictions_and_logits_equal_the_training_packages() {
                  x = np.load(sys.argv[2])[None]\n\
                  np.save(sys.argv[3], logits(s, c, x)[0].astype(np.float32))\n",
             )
-            .arg(&model)
+            .arg(model)
             .arg(&first)
             .arg(&py_logits),
         "python logits",
@@ -136,7 +145,7 @@ fn predictions_and_logits_equal_the_training_packages() {
     assert_eq!(shape, [12, 501, 1001]);
     let (_, values) = read_npy::<f32>(&first);
     let view = GridLayers::new(&values).unwrap();
-    let mut seg = Segmenter::try_new(&model, options()).unwrap();
+    let mut seg = Segmenter::try_new(model, options()).unwrap();
     let mut got = vec![0f32; CLASSES * CELLS];
     seg.logits(&view, &mut got).unwrap();
     let worst = got
