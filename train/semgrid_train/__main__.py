@@ -90,8 +90,8 @@ def parser() -> argparse.ArgumentParser:
     e = sub.add_parser("export", help="export a checkpoint as a contract ONNX file", description=(
         "Export a checkpoint as an ONNX file of the model contract, version 1, or with --contract 2 version 2 "
         "(the graph takes the five raw layers, normalises them itself and returns uint8 `classes` beside "
-        "`logits`; ONNX Runtime's CPU provider runs it slower than semgrid runs version 1, see "
-        "docs/training.md). Then check it with onnxruntime against PyTorch on random input and on a real scan (the "
+        "`logits`; ONNX Runtime's CPU provider runs it about 14 % slower than semgrid runs version 1, "
+        "see docs/training.md). Then check it with onnxruntime against PyTorch on random input and on a real scan (the "
         "checkpoint's dataset, or --check-data): prints the max abs logit error and the share of cells whose "
         "class equals PyTorch's argmax, and fails above --tolerance or below 100 %. The file is written only "
         "when every check passes."))

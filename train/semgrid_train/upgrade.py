@@ -31,6 +31,52 @@ log = logging.getLogger("semgrid_train")
 INNER = "semgrid_v1_grid"
 
 
+def input_side(indices, norm):
+    """The nodes (and their constants) from ``layers`` to the v1 graph's input: the channels
+    ``indices`` of the five layers, each normalised by its entry of ``norm`` in float64 and
+    rounded to float32 once, NaN turned into 0.
+
+    The channels go in runs of neighbours with the same transform, each run normalised on its
+    own and the runs concatenated in channel order, so that the logarithm runs on the ``log1p``
+    channels only. (ONNX Runtime runs each node as one pass over its tensor: on the CPU these
+    passes are the input side's whole cost.)"""
+    from onnx import TensorProto, helper, numpy_helper
+
+    consts, nodes, runs = {}, [], []
+    for k, n in enumerate(norm):
+        if runs and runs[-1][0] == n["transform"]:
+            runs[-1][1].append(k)
+        else:
+            runs.append((n["transform"], [k]))
+    outs = []
+    for r, (transform, members) in enumerate(runs):
+        tag = f"semgrid_v2_run{r}"
+        per = lambda v: np.array(v, np.float64).reshape(1, len(members), 1, 1)
+        consts[f"{tag}_channels"] = np.array([indices[k] for k in members], np.int64)
+        consts[f"{tag}_mean"] = per([norm[k]["mean"] for k in members])
+        consts[f"{tag}_std"] = per([norm[k]["std"] for k in members])
+        nodes += [helper.make_node("Gather", [V2_INPUT_NAME, f"{tag}_channels"], [f"{tag}_raw32"], axis=1),
+                  helper.make_node("Cast", [f"{tag}_raw32"], [f"{tag}_raw"], to=TensorProto.DOUBLE)]
+        x = f"{tag}_raw"
+        if transform == "log1p":
+            consts["semgrid_v2_one"] = np.array(1.0, np.float64)
+            nodes += [helper.make_node("Add", [x, "semgrid_v2_one"], [f"{tag}_plus1"]),
+                      helper.make_node("Log", [f"{tag}_plus1"], [f"{tag}_logs"])]
+            x = f"{tag}_logs"
+        nodes += [helper.make_node("Sub", [x, f"{tag}_mean"], [f"{tag}_centred"]),
+                  helper.make_node("Div", [f"{tag}_centred", f"{tag}_std"], [f"{tag}_scaled"]),
+                  helper.make_node("Cast", [f"{tag}_scaled"], [f"{tag}_out"], to=TensorProto.FLOAT)]
+        outs.append(f"{tag}_out")
+    grid = outs[0]
+    if len(outs) > 1:
+        nodes.append(helper.make_node("Concat", outs, ["semgrid_v2_normalised"], axis=1))
+        grid = "semgrid_v2_normalised"
+    consts["semgrid_v2_zero"] = np.array(0.0, np.float32)
+    nodes += [helper.make_node("IsNaN", [grid], ["semgrid_v2_nan"]),
+              helper.make_node("Where", ["semgrid_v2_nan", "semgrid_v2_zero", grid], [INNER])]
+    return nodes, [numpy_helper.from_array(v, k) for k, v in consts.items()]
+
+
 def upgrade_model(model):
     """A contract-v2 ``onnx.ModelProto`` from a contract-v1 one (which it checks first)."""
     import onnx
@@ -51,36 +97,8 @@ def upgrade_model(model):
     g.input.extend([helper.make_tensor_value_info(V2_INPUT_NAME, TensorProto.FLOAT,
                                                   ["N", len(LAYER_NAMES), ROWS, COLS])] + inputs)
 
-    c = contract.channels
-    norm = contract.normalisation
-    per_channel = lambda values, dtype=np.float64: np.array(values, dtype=dtype).reshape(1, c, 1, 1)
-    consts = {
-        "semgrid_v2_channels": np.array(contract.layer_indices, dtype=np.int64),
-        "semgrid_v2_one": np.array(1.0, dtype=np.float64),
-        "semgrid_v2_zero": np.array(0.0, dtype=np.float32),
-        "semgrid_v2_log1p": per_channel([n["transform"] == "log1p" for n in norm], np.bool_),
-        "semgrid_v2_mean": per_channel([n["mean"] for n in norm]),
-        "semgrid_v2_std": per_channel([n["std"] for n in norm]),
-    }
-    g.initializer.extend(numpy_helper.from_array(v, k) for k, v in consts.items())
-    # The arithmetic in float64, rounded once: the bits the v1 consumers feed.
-    nodes = [helper.make_node("Gather", [V2_INPUT_NAME, "semgrid_v2_channels"], ["semgrid_v2_selected"], axis=1),
-             helper.make_node("Cast", ["semgrid_v2_selected"], ["semgrid_v2_raw"], to=TensorProto.DOUBLE)]
-    raw = "semgrid_v2_raw"
-    if any(n["transform"] == "log1p" for n in norm):
-        nodes += [
-            helper.make_node("Add", [raw, "semgrid_v2_one"], ["semgrid_v2_plus1"]),
-            helper.make_node("Log", ["semgrid_v2_plus1"], ["semgrid_v2_logs"]),
-            helper.make_node("Where", ["semgrid_v2_log1p", "semgrid_v2_logs", raw], ["semgrid_v2_transformed"]),
-        ]
-        raw = "semgrid_v2_transformed"
-    nodes += [
-        helper.make_node("Sub", [raw, "semgrid_v2_mean"], ["semgrid_v2_centred"]),
-        helper.make_node("Div", ["semgrid_v2_centred", "semgrid_v2_std"], ["semgrid_v2_scaled64"]),
-        helper.make_node("Cast", ["semgrid_v2_scaled64"], ["semgrid_v2_scaled"], to=TensorProto.FLOAT),
-        helper.make_node("IsNaN", ["semgrid_v2_scaled"], ["semgrid_v2_nan"]),
-        helper.make_node("Where", ["semgrid_v2_nan", "semgrid_v2_zero", "semgrid_v2_scaled"], [INNER]),
-    ]
+    nodes, inits = input_side(contract.layer_indices, contract.normalisation)
+    g.initializer.extend(inits)
     tail = [
         helper.make_node("ArgMax", [OUTPUT_NAME], ["semgrid_v2_argmax"], axis=1, keepdims=0, select_last_index=0),
         helper.make_node("Cast", ["semgrid_v2_argmax"], [CLASSES_NAME], to=TensorProto.UINT8),
