@@ -19,7 +19,7 @@
 //              SemanticKITTI colour, and ~debug/segment_time_ms.
 // Parameters:  ~input_topic, ~output_prefix (default "grid"), ~mode ("exact" | "polar"),
 //              ~height_offset (metres, default 0), ~threads (1-16, default 1: each cloud's
-//              layers computed in that many parts on as many threads, the same layers); ~model (a contract-v1 .onnx, default none),
+//              layers computed in that many parts on as many threads, the same layers); ~model (a contract-v1 or v2 .onnx, default none),
 //              ~model_provider ("auto" | "cpu" | "cuda" | "tensorrt", default "auto"),
 //              ~model_threads (ONNX Runtime threads, default 0: all cores), ~require_gpu
 //              (default false: a GPU provider that cannot be used falls back to the CPU).

@@ -1,4 +1,4 @@
-//! `semgrid predict`: a contract-v1 model over a folder of layers files, one uint8 class grid
+//! `semgrid predict`: a contract-v1 or v2 model over a folder of layers files, one uint8 class grid
 //! per file under the same relative name (what `semgrid eval` pairs with the ground truth).
 
 use crate::eval::array_files;

@@ -7,7 +7,7 @@
   <arg name="mode" default="exact" doc="exact or polar"/>
   <arg name="height_offset" default="0.0" doc="added to every height [m], e.g. 1.73 for heights above the ground"/>
   <arg name="threads" default="1" doc="each cloud's layers in this many parts on as many threads (1-16; the same layers)"/>
-  <arg name="model" default="" doc="a contract-v1 .onnx: publishes PREFIX/semantic and PREFIX/semantic_image (needs a gridcore package with GRIDCORE_FEATURES=infer)"/>
+  <arg name="model" default="" doc="a contract-v1 or v2 .onnx: publishes PREFIX/semantic and PREFIX/semantic_image (needs a gridcore package with GRIDCORE_FEATURES=infer)"/>
   <arg name="model_provider" default="auto" doc="auto, cpu, cuda or tensorrt"/>
   <arg name="model_threads" default="0" doc="ONNX Runtime threads (0: all cores)"/>
   <node name="gridcore" pkg="gridcore_ros" type="ros1_node" output="screen">

@@ -7,8 +7,8 @@ use semgrid::predict::PredictOptions;
 use semgrid::progress::Bars;
 use std::path::PathBuf;
 
-/// Predict semantic grids with a contract-v1 model (ONNX): one uint8 (501, 1001) .npy of
-/// class ids per layers file, under the same relative name in -o (what `semgrid eval
+/// Predict semantic grids with a model (ONNX, contract version 1 or 2): one uint8 (501, 1001)
+/// .npy of class ids per layers file, under the same relative name in -o (what `semgrid eval
 /// --pred` reads). Files already predicted are skipped, so a rerun resumes.
 ///
 /// ONNX Runtime 1.31 is loaded from ORT_DYLIB_PATH, else from semgrid's cache
