@@ -25,6 +25,17 @@ from .contract import CLASS_NAMES, KEY_CLASSES, KEY_CONTRACT, KEY_INPUTS, KEY_NO
 NORM = [{"transform": "identity", "mean": 0.0, "std": 1.0}] * len(LAYER_NAMES)
 
 
+def finish(graph, meta: dict[str, str]) -> onnx.ModelProto:
+    """``graph`` as a checked opset-18 model with ``meta`` as its metadata_props."""
+    m = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 18)], producer_name="semgrid_train.fixtures")
+    m.ir_version = 10
+    for k, v in meta.items():
+        p = m.metadata_props.add()
+        p.key, p.value = k, v
+    onnx.checker.check_model(m)
+    return m
+
+
 def model(meta: dict[str, str], input_name="grid", output_name="logits", channels=5, out_classes=12,
           declared_channels=None) -> onnx.ModelProto:
     """A 1x1 convolution with the given names and sizes; ``declared_channels`` is the input
@@ -39,13 +50,7 @@ def model(meta: dict[str, str], input_name="grid", output_name="logits", channel
         [helper.make_tensor_value_info(input_name, TensorProto.FLOAT, ["N", c_in, ROWS, COLS])],
         [helper.make_tensor_value_info(output_name, TensorProto.FLOAT, ["N", out_classes, ROWS, COLS])],
         initializer=[w])
-    m = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 18)], producer_name="semgrid_train.fixtures")
-    m.ir_version = 10
-    for k, v in meta.items():
-        p = m.metadata_props.add()
-        p.key, p.value = k, v
-    onnx.checker.check_model(m)
-    return m
+    return finish(graph, meta)
 
 
 def model_v2(meta: dict[str, str], channels=5, classes_type=TensorProto.UINT8, with_classes=True) -> onnx.ModelProto:
@@ -64,13 +69,7 @@ def model_v2(meta: dict[str, str], channels=5, classes_type=TensorProto.UINT8, w
         nodes, "contract_fixture_v2",
         [helper.make_tensor_value_info("layers", TensorProto.FLOAT, ["N", channels, ROWS, COLS])],
         outputs, initializer=[w])
-    m = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 18)], producer_name="semgrid_train.fixtures")
-    m.ir_version = 10
-    for k, v in meta.items():
-        p = m.metadata_props.add()
-        p.key, p.value = k, v
-    onnx.checker.check_model(m)
-    return m
+    return finish(graph, meta)
 
 
 def fixtures() -> dict[str, onnx.ModelProto]:
