@@ -747,3 +747,35 @@ fn ros1_node_publishes_the_layers_and_the_predicted_grid_of_each_cloud() {
         "{text}\nnode:\n{node_log}"
     );
 }
+
+/// The C ABI's segmenter takes a contract-v2 model as it takes v1: the fixture in both versions
+/// gives the same class ids and probabilities through `segment` (ASan + UBSan), bit for bit.
+#[cfg(feature = "infer")]
+#[test]
+fn segment_takes_both_contract_versions_alike_under_asan() {
+    let Some(b) = built() else { return };
+    let outputs: Vec<(Vec<u8>, Vec<u8>)> = ["fixture-m3l-ido.onnx", "fixture-m3l-ido-v2.onnx"]
+        .iter()
+        .map(|model| {
+            let out = tempfile::tempdir().unwrap();
+            run(
+                with_runtime(&mut Command::new(b.asan.join("segment")))
+                    .arg(root().join("models").join(model))
+                    .arg(&b.scan)
+                    .arg(out.path())
+                    .args(["polar", "--probabilities"]),
+                &format!("segment {model} (ASan + UBSan)"),
+            );
+            let read = |name: &str| std::fs::read(out.path().join(name)).unwrap();
+            (read("classes.npy"), read("probabilities.npy"))
+        })
+        .collect();
+    assert!(
+        outputs[0].0 == outputs[1].0,
+        "classes differ between v1 and v2"
+    );
+    assert!(
+        outputs[0].1 == outputs[1].1,
+        "probabilities differ between v1 and v2"
+    );
+}
