@@ -146,7 +146,8 @@ def export(args) -> None:
             print(f"{what} input: max abs logit error {err:.3e}, classes equal PyTorch's argmax in "
                   f"{same * 100:.4f} % of cells")
             worst = max(worst, err)
-            ok &= same == 1.0
+            # Version 2 carries its own argmax: it must be PyTorch's in every cell.
+            ok &= same == 1.0 or contract.version == "1"
         if not worst <= args.tolerance or not ok:
             print(f"error: max abs logit error {worst:.3e} (--tolerance {args.tolerance:g}) or classes other than "
                   f"PyTorch's argmax; {out} not written", file=sys.stderr)

@@ -47,6 +47,23 @@ def test_predict_equals_argmax_of_pytorch_logits(exported, tiny_dataset, tmp_pat
     assert "mIoU" in report
 
 
+def test_export_contract_2_predicts_what_version_1_does(exported, tiny_dataset, tmp_path, capsys):
+    """``export --contract 2`` writes a v2 file, checked against PyTorch (its classes in every
+    cell); its predictions are the v1 file's."""
+    from semgrid_train.contract import check_file
+
+    ckpt, v1 = exported
+    v2 = tmp_path / "m2.onnx"
+    assert main(["export", str(ckpt), "-o", str(v2), "--contract", "2"]) == 0
+    assert "100.0000 % of cells" in capsys.readouterr().out
+    assert check_file(v2).version == "2"
+    layers_dir = tiny_dataset / "sequences" / "00" / "layers"
+    for path, out in ((v1, tmp_path / "p1"), (v2, tmp_path / "p2")):
+        assert main(["predict", str(path), str(layers_dir), "-o", str(out)]) == 0
+    for f in sorted((tmp_path / "p1").glob("*.npy")):
+        assert (np.load(f) == np.load(tmp_path / "p2" / f.name)).all(), f.name
+
+
 def test_bad_layers_file_names_it_and_writes_nothing(exported, tmp_path):
     _, onnx_path = exported
     src = tmp_path / "layers"
