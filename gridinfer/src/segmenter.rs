@@ -185,6 +185,20 @@ fn run_options_v2(
     Ok(RunOptions::new()?.with_outputs(outputs))
 }
 
+/// The run options of a contract-v2 segmenter (`options`, `with_logits` as
+/// `Segmenter::v2_batch` made them) that fetch the logits where `logits` asks for them.
+fn v2_options<'a>(
+    options: &'a RunOptions<ort::session::HasSelectedOutputs>,
+    with_logits: &'a Option<RunOptions<ort::session::HasSelectedOutputs>>,
+    logits: bool,
+) -> Result<&'a RunOptions<ort::session::HasSelectedOutputs>, Error> {
+    match (with_logits, logits) {
+        (Some(o), true) => Ok(o),
+        (None, true) => Err(Error::Model("no run options for the logits".into())),
+        (_, false) => Ok(options),
+    }
+}
+
 /// One run of a contract-v2 model on `input`, the five layers of `batch` scans (`[batch, 5,
 /// 501, 1001]`, read in place), with the outputs `options` selects; `f` gets the class ids
 /// (`[batch, 501, 1001]`) and the logits (`[batch, 12, 501, 1001]`, empty unless selected).
@@ -206,19 +220,21 @@ fn run_session_v2<R>(
         )));
     }
     let logits = match outputs.get("logits") {
-        Some(l) => {
-            let (_, l) = l.try_extract_tensor::<f32>()?;
-            if l.len() != batch * CLASSES * CELLS {
-                return Err(Error::Model(format!(
-                    "the model returned {} logits for {batch} scans, not {batch} x 12 x 501 x 1001",
-                    l.len()
-                )));
-            }
-            l
-        }
+        Some(l) => checked_logits(l.try_extract_tensor::<f32>()?.1, batch)?,
         None => &[],
     };
     Ok(f(classes, logits))
+}
+
+/// `logits` if it holds `batch` scans' logits, `[batch, 12, 501, 1001]`.
+fn checked_logits(logits: &[f32], batch: usize) -> Result<&[f32], Error> {
+    if logits.len() != batch * CLASSES * CELLS {
+        return Err(Error::Model(format!(
+            "the model returned {} logits for {batch} scans, not {batch} x 12 x 501 x 1001",
+            logits.len()
+        )));
+    }
+    Ok(logits)
 }
 
 /// One run of `session` on `input` (`[batch, channels, 501, 1001]`) with the preallocated
@@ -235,13 +251,7 @@ fn run_session<R>(
         TensorRef::from_array_view(([batch, channels, gridcore::ROWS, gridcore::COLS], input))?;
     let outputs = session.run_with_options(ort::inputs!["grid" => input], options)?;
     let (_, logits) = outputs["logits"].try_extract_tensor::<f32>()?;
-    if logits.len() != batch * CLASSES * CELLS {
-        return Err(Error::Model(format!(
-            "the model returned {} logits for {batch} scans, not {batch} x 12 x 501 x 1001",
-            logits.len()
-        )));
-    }
-    Ok(f(logits))
+    Ok(f(checked_logits(logits, batch)?))
 }
 
 fn port(name: &str, ty: &ValueType) -> Port {
@@ -342,9 +352,11 @@ impl Segmenter {
         Ok(())
     }
 
-    /// Contract v2: makes the run options for this batch size that fetch the logits too.
-    fn make_logits_options(&mut self) -> Result<(), Error> {
-        if self.options_logits.is_none() {
+    /// Contract v2: for `batch` scans, makes the run options that fetch the logits too where
+    /// `logits` asks for them and they are not there yet.
+    fn v2_batch(&mut self, batch: usize, logits: bool) -> Result<(), Error> {
+        self.set_batch(batch)?;
+        if logits && self.options_logits.is_none() {
             self.options_logits = Some(run_options_v2(self.batch, true)?);
         }
         Ok(())
@@ -426,11 +438,8 @@ impl Segmenter {
             )));
         };
         if self.contract.version != 1 {
-            self.set_batch(1)?;
-            self.make_logits_options()?;
-            let Some(options) = &self.options_logits else {
-                return Err(Error::Model("no run options for the logits".into()));
-            };
+            self.v2_batch(1, true)?;
+            let options = v2_options(&self.options, &self.options_logits, true)?;
             return run_session_v2(&mut self.session, options, layers.as_slice(), 1, |_, l| {
                 out.copy_from_slice(l)
             });
@@ -512,18 +521,10 @@ impl Segmenter {
         let n = batch.len();
         if n > 1 {
             self.copy_batch(batch)?;
-        } else {
-            self.set_batch(1)?;
         }
         let with_logits = probabilities.is_some();
-        if with_logits {
-            self.make_logits_options()?;
-        }
-        let options = match (&self.options_logits, with_logits) {
-            (Some(o), true) => o,
-            (None, true) => return Err(Error::Model("no run options for the logits".into())),
-            (_, false) => &self.options,
-        };
+        self.v2_batch(n, with_logits)?;
+        let options = v2_options(&self.options, &self.options_logits, with_logits)?;
         let input: &[f32] = match batch {
             [one] => one.as_slice(),
             _ => &self.input,
