@@ -30,15 +30,19 @@ impl PipelineBench {
         let points = kitti_points(&bytes, &self.scan)?;
         let mut mapper = Mapper::new(self.map.mode(), self.map.config())?;
         let mut seg = gridinfer::Segmenter::try_new(&self.model, self.gpu.options()?)?;
-        let mut logits = vec![0f32; gridcore::CLASSES * gridcore::CELLS];
         let mut grid = vec![0u8; gridcore::CELLS];
-        // The argmax is timed on a copy of the logits (taken once), the run without that copy.
-        mapper.compute(&points)?;
-        seg.logits(&mapper.layers(), &mut logits)?;
-        let mut stages: [Vec<f64>; 4] = Default::default();
         // Contract 2: the normalisation and the argmax are inside the model's run, which is
         // timed as the segmenter runs it (the layers fed in place, the class ids copied out).
         let v2 = seg.contract().version == 2;
+        // Contract 1: the argmax is timed on a copy of the logits (taken once), the run without
+        // that copy.
+        mapper.compute(&points)?;
+        let mut logits = Vec::new();
+        if !v2 {
+            logits.resize(gridcore::CLASSES * gridcore::CELLS, 0.0);
+            seg.logits(&mapper.layers(), &mut logits)?;
+        }
+        let mut stages: [Vec<f64>; 4] = Default::default();
         for rep in 0..=self.reps.max(1) {
             let (r, layers_ms) = time_ms(|| mapper.compute(&points));
             r?;
