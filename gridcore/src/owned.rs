@@ -4,7 +4,7 @@
 
 use crate::layers::{GridLayers, ScanStats, LAYERS_LEN};
 use crate::mapper::{GridMapper, MapperConfig, Mode, SCRATCH_LEN};
-use crate::parallel::{parallel_extra_len, Parallel, Sequential};
+use crate::parallel::{parallel_extra_len, Parallel};
 use crate::points::StridedPoints;
 use crate::polar::{PolarConfig, PolarGrid, PolarLut};
 use crate::Error;
@@ -152,16 +152,6 @@ impl OwnedMapper {
         }
     }
 
-    /// [`OwnedMapper::compute_parallel`] with the parts run one after another
-    /// ([`Sequential`]): the same layers, for tests and for hosts without threads.
-    pub fn compute_in_parts(
-        &mut self,
-        points: &StridedPoints<'_>,
-        parts: usize,
-    ) -> Result<ScanStats, Error> {
-        self.compute_parallel(points, parts, &Sequential)
-    }
-
     /// The layers of the last computed scan (empty layers before the first).
     pub fn layers(&self) -> GridLayers<'_> {
         self.mapper.layers()
@@ -215,6 +205,7 @@ mod tests {
     use super::*;
     use crate::geometry::CELLS;
     use crate::layers::Layer;
+    use crate::parallel::Sequential;
     use std::vec::Vec;
 
     fn scan() -> Vec<u8> {
@@ -253,7 +244,10 @@ mod tests {
             let bits =
                 |l: GridLayers<'_>| l.as_slice().iter().map(|v| v.to_bits()).collect::<Vec<_>>();
             assert_eq!(bits(owned.layers()), bits(plain.layers()), "{mode:?}");
-            assert_eq!(owned.compute_in_parts(&points, 3).unwrap(), want);
+            assert_eq!(
+                owned.compute_parallel(&points, 3, &Sequential).unwrap(),
+                want
+            );
             assert_eq!(
                 bits(owned.layers()),
                 bits(plain.layers()),
@@ -286,7 +280,8 @@ mod tests {
         let bytes = scan();
         let points = StridedPoints::from_kitti_bytes(&bytes).unwrap();
         assert_eq!(
-            m.compute_in_parts(&points, crate::MAX_PARTS + 1).err(),
+            m.compute_parallel(&points, crate::MAX_PARTS + 1, &Sequential)
+                .err(),
             Some(Error::InvalidConfig)
         );
         assert_eq!(m.footprint().parts, 0, "a refused call allocates nothing");
