@@ -4,9 +4,7 @@ against PyTorch."""
 from __future__ import annotations
 
 import logging
-import os
 import sys
-import tempfile
 import warnings
 from pathlib import Path
 
@@ -15,6 +13,7 @@ import torch
 
 from .contract import (CLASSES_NAME, COLS, INPUT_NAME, INPUT_SETS, LAYER_NAMES, NUM_CLASSES, OUTPUT_NAME, ROWS,
                        V2_INPUT_NAME, check_file, check_session, metadata)
+from .atomic import replacing
 from .data import DataError, GridDataset, Manifest
 from .model import build_model
 from .train import load_checkpoint
@@ -117,11 +116,7 @@ def export(args) -> None:
     if args.contract not in (1, 2):
         raise SystemExit(f"--contract {args.contract}: versions 1 and 2 exist")
     out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".part", dir=out.parent)
-    os.close(fd)
-    tmp = Path(tmp_name)
-    try:
+    with replacing(out) as tmp:
         write_onnx(model, len(channels), tmp, meta, args.opset)
         if args.contract == 2:
             import onnx
@@ -152,10 +147,6 @@ def export(args) -> None:
             print(f"error: max abs logit error {worst:.3e} (--tolerance {args.tolerance:g}) or classes other than "
                   f"PyTorch's argmax; {out} not written", file=sys.stderr)
             raise SystemExit(1)
-        tmp.chmod(0o644)
-        os.replace(tmp, out)
-    finally:
-        tmp.unlink(missing_ok=True)
     size = out.stat().st_size
     print(f"wrote {out} ({size / 1e6:.2f} MB): contract version {args.contract}, backbone {meta['semgrid.backbone']}, "
           f"inputs {meta['semgrid.inputs']}, {state['iteration']} iterations")

@@ -3,13 +3,12 @@ grids out, named like their inputs so that ``semgrid eval`` pairs them with the 
 
 from __future__ import annotations
 
-import os
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from .atomic import replacing
 from .contract import CLASSES_NAME, INPUT_NAME, OUTPUT_NAME, V2_INPUT_NAME, Contract, check_session
 from .data import DataError, load_layers
 from .normalise import normalise
@@ -61,15 +60,9 @@ def layer_files(root: Path) -> list[Path]:
 
 
 def save_atomic(path: Path, grid: np.ndarray) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
+    with replacing(path) as tmp:
+        with open(tmp, "wb") as f:
             np.save(f, grid)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    finally:
-        Path(tmp).unlink(missing_ok=True)
 
 
 def predict_dir(args) -> None:

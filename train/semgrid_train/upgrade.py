@@ -14,15 +14,14 @@ becomes ``2``.
 from __future__ import annotations
 
 import logging
-import os
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from .contract import (CLASSES_NAME, COLS, INPUT_NAME, KEY_CONTRACT, LAYER_NAMES, NUM_CLASSES, OUTPUT_NAME, ROWS,
                        V2_INPUT_NAME, ContractError, check_model)
+from .atomic import replacing
 from .normalise import normalise
 
 log = logging.getLogger("semgrid_train")
@@ -165,11 +164,7 @@ def upgrade(args) -> None:
         v2 = upgrade_model(onnx.load(str(src)))
     except ContractError as e:
         raise ContractError(f"{src}: {e}") from None
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".part", dir=out.parent)
-    os.close(fd)
-    tmp = Path(tmp_name)
-    try:
+    with replacing(out) as tmp:
         onnx.save(v2, str(tmp))
         v2_session = ort.InferenceSession(str(tmp), providers=["CPUExecutionProvider"])
         checks = {"random layers": random_layers(0, 2)}
@@ -183,8 +178,4 @@ def upgrade(args) -> None:
                 print(f"error: the upgraded model differs from {src} (needs 100 % of cells and logits within "
                       f"--tolerance {args.tolerance:g}); {out} not written", file=sys.stderr)
                 raise SystemExit(1)
-        tmp.chmod(0o644)
-        os.replace(tmp, out)
-    finally:
-        tmp.unlink(missing_ok=True)
     print(f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB): contract version 2 of {src}")
