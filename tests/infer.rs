@@ -83,6 +83,7 @@ fn predictions_and_logits_equal_the_training_packages() {
     for model in [
         fixture_model(),
         root().join("models/fixture-m3l-ido-v2.onnx"),
+        root().join("models/demo-m3l-ido.onnx"),
     ] {
         predictions_and_logits_equal_the_training_packages_with(&model);
     }
@@ -300,14 +301,25 @@ fn a_missing_or_foreign_onnx_runtime_is_an_error_naming_it() {
 }
 
 /// Contract version 2 feeds the layers as they are and takes the class ids from the graph: the
-/// committed fixture in both versions (`fixture-m3l-ido-v2.onnx` is the v1 file that
-/// `semgrid_train upgrade` wrapped) gives the same class ids, logits and probabilities, bit
-/// for bit, one scan at a time and in a batch.
+/// committed fixture and demo model in both versions (`fixture-m3l-ido-v2.onnx` and
+/// `demo-m3l-ido.onnx` are the v1 files that `semgrid_train upgrade` wrapped) give the same
+/// class ids, logits and probabilities, bit for bit, one scan at a time and in a batch.
 #[test]
 fn contract_v1_and_v2_of_one_model_give_the_same_bits() {
-    let v2 = root().join("models/fixture-m3l-ido-v2.onnx");
-    let mut a = Segmenter::try_new(&fixture_model(), options()).unwrap();
-    let mut b = Segmenter::try_new(&v2, options()).unwrap();
+    for (v1, v2) in [
+        ("fixture-m3l-ido.onnx", "fixture-m3l-ido-v2.onnx"),
+        ("demo-m3l-ido-v1.onnx", "demo-m3l-ido.onnx"),
+    ] {
+        v1_and_v2_give_the_same_bits(
+            &root().join("models").join(v1),
+            &root().join("models").join(v2),
+        );
+    }
+}
+
+fn v1_and_v2_give_the_same_bits(v1: &Path, v2: &Path) {
+    let mut a = Segmenter::try_new(v1, options()).unwrap();
+    let mut b = Segmenter::try_new(v2, options()).unwrap();
     assert_eq!((a.contract().version, b.contract().version), (1, 2));
     assert_eq!(a.contract().normalisation, b.contract().normalisation);
     let cfg = semgrid::simulate::SimConfig::default();
@@ -428,14 +440,30 @@ fn the_inference_benchmarks_print_their_figures_last() {
         "simulate",
     );
     let scan = t.path().join("sequences/00/velodyne/000000.bin");
-    let line = last(&[
+    // Both versions of the fixture side by side: one line each, in the order given.
+    let v2 = root().join("models/fixture-m3l-ido-v2.onnx");
+    let args = [
         "bench",
         "pipeline",
         scan.to_str().unwrap(),
+        v2.to_str().unwrap(),
         m,
         "--reps",
         "2",
-    ]);
+    ];
+    let text = run(Command::new(semgrid).args(args), "bench pipeline");
+    let lines: Vec<&str> = text
+        .lines()
+        .filter(|l| l.starts_with("pipeline "))
+        .collect();
+    assert!(
+        lines.len() == 2
+            && lines[0].starts_with("pipeline model=fixture-m3l-ido-v2 provider=cpu")
+            && lines[0].contains("normalise_ms=0.000")
+            && lines[0].contains("argmax_ms=0.000"),
+        "{text}"
+    );
+    let line = lines[1];
     let keys = [
         "points=",
         "layers_ms=",

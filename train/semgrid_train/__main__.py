@@ -88,10 +88,9 @@ def parser() -> argparse.ArgumentParser:
     t.add_argument("--resume", action="store_true", help="continue RUN/checkpoint.pt")
 
     e = sub.add_parser("export", help="export a checkpoint as a contract ONNX file", description=(
-        "Export a checkpoint as an ONNX file of the model contract, version 1, or with --contract 2 version 2 "
-        "(the graph takes the five raw layers, normalises them itself and returns uint8 `classes` beside "
-        "`logits`; ONNX Runtime's CPU provider runs it about 14 % slower than semgrid runs version 1, "
-        "see docs/training.md). Then check it with onnxruntime against PyTorch on random input and on a real scan (the "
+        "Export a checkpoint as an ONNX file of the model contract, version 2 (the graph takes the five raw "
+        "layers, normalises them itself and returns uint8 `classes` beside `logits`), or with --contract 1 "
+        "version 1 (normalised channels in, logits out; see docs/training.md). Then check it with onnxruntime against PyTorch on random input and on a real scan (the "
         "checkpoint's dataset, or --check-data): prints the max abs logit error and the share of cells whose "
         "class equals PyTorch's argmax, and fails above --tolerance or below 100 %. The file is written only "
         "when every check passes."))
@@ -101,8 +100,12 @@ def parser() -> argparse.ArgumentParser:
                                         "the real check input (default: the checkpoint's dataset, if present)")
     e.add_argument("--tolerance", type=float, default=1e-3)
     e.add_argument("--opset", type=int, default=18)
-    e.add_argument("--contract", type=int, default=1, choices=(1, 2), help="model contract version (default 1)")
+    e.add_argument("--contract", type=int, default=2, choices=(1, 2), help="model contract version (default 2)")
     e.add_argument("--name", help="semgrid.backbone value (default: the checkpoint's backbone)")
+    e.add_argument("--half", action="store_true",
+                   help="float16 inside (for GPUs), float32 input and logits, uint8 classes; checked by the share "
+                        "of cells whose class equals PyTorch's float32 argmax (>= 99.5 %%) where onnxruntime's "
+                        "CPU provider can run it, which it says otherwise")
 
     u = sub.add_parser("upgrade", help="wrap a contract-v1 ONNX file as contract v2, without retraining",
                        description=(
@@ -119,8 +122,8 @@ def parser() -> argparse.ArgumentParser:
     u.add_argument("--tolerance", type=float, default=1e-5)
 
     r = sub.add_parser("predict", help="predict semantic grids with an ONNX model", description=(
-        "Predict the semantic grid of every layers file (.npy or .npz) under LAYERS_DIR with a contract-v1 "
-        "ONNX model; write uint8 (501, 1001) .npy files with the same relative names under PRED_DIR, "
+        "Predict the semantic grid of every layers file (.npy or .npz) under LAYERS_DIR with a contract ONNX "
+        "model (version 1 or 2); write uint8 (501, 1001) .npy files with the same relative names under PRED_DIR, "
         "which `semgrid eval --pred PRED_DIR --gt ...` scores. The normalisation comes from the model "
         "file only. Existing predictions are kept (a rerun resumes); each file is written atomically."))
     r.add_argument("model")

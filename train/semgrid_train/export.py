@@ -1,5 +1,12 @@
 """Export a checkpoint as a contract ONNX file (version 2 unless asked for 1) and check it
-against PyTorch."""
+against PyTorch.
+
+With ``--half`` the network runs in float16 (for GPUs): its weights and activations are
+converted by onnxconverter-common with the graph's inputs and outputs kept float32, and, for
+version 2, the input side (normalisation in float64) and the uint8 ``classes`` stay as they
+are. Its check is then the share of cells whose class equals PyTorch's float32 argmax (at least
+:data:`HALF_AGREEMENT`); the logit error is printed, not held to ``--tolerance``.
+"""
 
 from __future__ import annotations
 
@@ -19,6 +26,19 @@ from .model import build_model
 from .train import load_checkpoint
 
 log = logging.getLogger("semgrid_train")
+
+# The share of cells in which a float16 export's classes must equal PyTorch's float32 argmax.
+HALF_AGREEMENT = 0.995
+
+
+def to_half(model):
+    """A contract-v1 ``onnx.ModelProto`` with float16 inside and float32 ``grid`` and ``logits``."""
+    from onnxconverter_common import float16
+
+    with warnings.catch_warnings():
+        # One warning per weight below float16's range, which becomes its smallest value: expected.
+        warnings.filterwarnings("ignore", message="the float32 number", category=UserWarning)
+        return float16.convert_float_to_float16(model, keep_io_types=True)
 
 
 def model_from_checkpoint(state: dict):
@@ -116,37 +136,68 @@ def export(args) -> None:
     if args.contract not in (1, 2):
         raise SystemExit(f"--contract {args.contract}: versions 1 and 2 exist")
     out = Path(args.out)
+    half = ", float16" if args.half else ""
     with replacing(out) as tmp:
         write_onnx(model, len(channels), tmp, meta, args.opset)
-        if args.contract == 2:
+        if args.half or args.contract == 2:
             import onnx
 
             from .upgrade import upgrade_model
 
-            onnx.save(upgrade_model(onnx.load(str(tmp))), str(tmp))
+            m = onnx.load(str(tmp))
+            if args.half:
+                m = to_half(m)
+            if args.contract == 2:
+                m = upgrade_model(m)
+            onnx.save(m, str(tmp))
         check_file(tmp)
-        session = ort.InferenceSession(str(tmp), providers=["CPUExecutionProvider"])
-        contract = check_session(session)
-        from .normalise import normalise
-        from .upgrade import random_layers
-
-        raw = random_layers(0, 2)
-        checks = {"random": (normalise(raw[:, contract.layer_indices], contract.normalisation), raw)}
-        real = real_input(state, args.check_data, channels, contract.normalisation)
-        if real is not None:
-            checks[f"real ({real[2]})"] = (real[0], real[1])
-        worst, ok = 0.0, True
-        for what, (x, layers) in checks.items():
-            err, same = compare(model, session, contract, x, layers)
-            print(f"{what} input: max abs logit error {err:.3e}, classes equal PyTorch's argmax in "
-                  f"{same * 100:.4f} % of cells")
-            worst = max(worst, err)
-            # Version 2 carries its own argmax: it must be PyTorch's in every cell.
-            ok &= same == 1.0 or contract.version == "1"
-        if not worst <= args.tolerance or not ok:
-            print(f"error: max abs logit error {worst:.3e} (--tolerance {args.tolerance:g}) or classes other than "
-                  f"PyTorch's argmax; {out} not written", file=sys.stderr)
-            raise SystemExit(1)
+        try:
+            session = ort.InferenceSession(str(tmp), providers=["CPUExecutionProvider"])
+        except Exception as e:  # onnxruntime raises its own types, varying by version
+            if not args.half:
+                raise
+            # The float16 graph is for GPUs; a CPU build without float16 kernels cannot check it.
+            print(f"warning: onnxruntime's CPU provider cannot run the float16 model ({e}); its classes were "
+                  f"not checked against float32: check them on a GPU (semgrid predict --provider cuda)",
+                  file=sys.stderr)
+            session = None
+        if session is not None:
+            check_export(args, state, model, session, channels, out)
     size = out.stat().st_size
-    print(f"wrote {out} ({size / 1e6:.2f} MB): contract version {args.contract}, backbone {meta['semgrid.backbone']}, "
-          f"inputs {meta['semgrid.inputs']}, {state['iteration']} iterations")
+    checked = "" if session is not None else " (unchecked)"
+    print(f"wrote {out} ({size / 1e6:.2f} MB): contract version {args.contract}{half}{checked}, backbone "
+          f"{meta['semgrid.backbone']}, inputs {meta['semgrid.inputs']}, {state['iteration']} iterations")
+
+
+def check_export(args, state, model, session, channels, out: Path) -> None:
+    """Compares the exported file's session with PyTorch on random and real input; exits (so the
+    file is not written) when it fails: logits beyond ``--tolerance`` or a class other than
+    PyTorch's argmax (version 2 carries its own argmax, so every cell), or for ``--half`` fewer
+    than :data:`HALF_AGREEMENT` of the cells."""
+    from .normalise import normalise
+    from .upgrade import random_layers
+
+    contract = check_session(session)
+    raw = random_layers(0, 2)
+    checks = {"random": (normalise(raw[:, contract.layer_indices], contract.normalisation), raw)}
+    real = real_input(state, args.check_data, channels, contract.normalisation)
+    if real is not None:
+        checks[f"real ({real[2]})"] = (real[0], real[1])
+    worst, ok = 0.0, True
+    for what, (x, layers) in checks.items():
+        err, same = compare(model, session, contract, x, layers)
+        print(f"{what} input: max abs logit error {err:.3e}, classes equal PyTorch's argmax in "
+              f"{same * 100:.4f} % of cells")
+        worst = max(worst, err)
+        if args.half:
+            ok &= same >= HALF_AGREEMENT
+        else:
+            ok &= same == 1.0 or contract.version == "1"
+    if args.half and not ok:
+        print(f"error: the float16 model's classes equal PyTorch's float32 argmax in fewer than "
+              f"{HALF_AGREEMENT * 100:g} % of cells; {out} not written", file=sys.stderr)
+        raise SystemExit(1)
+    if not args.half and (not worst <= args.tolerance or not ok):
+        print(f"error: max abs logit error {worst:.3e} (--tolerance {args.tolerance:g}) or classes other than "
+              f"PyTorch's argmax; {out} not written", file=sys.stderr)
+        raise SystemExit(1)

@@ -32,6 +32,8 @@ RECIPES = {
     # (seeds 101-110) for training, seed 201 for validation, seed 301 (unseen) for the eval.
     "demo": {
         "file": "demo-m3l-ido.onnx",
+        # Contract version 2 (the default); demo-m3l-ido-v1.onnx is the same export as version 1.
+        "contract": 2,
         "scans": 24,
         "train_seeds": {seq: 101 + i for i, seq in enumerate(TRAIN_SEQUENCES)},
         "val_seed": 201,
@@ -46,6 +48,8 @@ RECIPES = {
     # that it is remade on a CPU with another instruction set than the one that made it).
     "fixture": {
         "file": "fixture-m3l-ido.onnx",
+        # Version 1: fixture-m3l-ido-v2.onnx is its upgrade, and the tests need both.
+        "contract": 1,
         "scans": 3,
         "train_seeds": {"00": 11},
         "val_seed": 12,
@@ -88,7 +92,7 @@ def make(name: str, work: Path, models: Path, semgrid: str) -> Path:
     wall = time.time() - t
     models.mkdir(parents=True, exist_ok=True)
     model = models / r["file"]
-    run(py + ["export", work / "run" / "checkpoint.pt", "-o", model])
+    run(py + ["export", work / "run" / "checkpoint.pt", "-o", model, "--contract", r["contract"]])
     print(f"{name}: trained in {wall / 60:.1f} min, wrote {model}", file=sys.stderr)
     if r["test_seed"] is not None:
         evaluate(r, work, model, semgrid)

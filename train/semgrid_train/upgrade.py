@@ -9,6 +9,12 @@ graph took as ``grid``. The output side adds ``classes`` ``[N, 501,
 1001]`` uint8, the argmax over the 12 logits (ONNX ``ArgMax`` keeps the first maximum: ties go
 to the lower id), beside ``logits``. Weights and metadata are kept; ``semgrid.contract``
 becomes ``2``.
+
+One change inside the v1 graph, which leaves every value as it was: where ``logits`` is cut out
+of a larger tensor by two chained ``Slice`` nodes on different axes (this project's exports crop
+the 512 x 1024 output of the padded network to 501 x 1001, rows first, then columns), the two
+become one ``Slice`` over both axes, which saves a pass over the 24 MB of logits (on the CPU
+that pays for part of the argmax the graph now runs; see docs/performance.md).
 """
 
 from __future__ import annotations
@@ -76,6 +82,65 @@ def input_side(indices, norm):
     return nodes, [numpy_helper.from_array(v, k) for k, v in consts.items()]
 
 
+def _constant(graph, name):
+    """The value of ``name`` where an initializer or a ``Constant`` node gives it, else None."""
+    from onnx import numpy_helper
+
+    for init in graph.initializer:
+        if init.name == name:
+            return numpy_helper.to_array(init)
+    for node in graph.node:
+        if node.op_type == "Constant" and node.output[0] == name:
+            for a in node.attribute:
+                if a.name == "value":
+                    return numpy_helper.to_array(a.t)
+    return None
+
+
+def merge_output_slices(graph, output: str, rank: int) -> bool:
+    """Where ``output`` is ``Slice(Slice(x))`` with constant, disjoint axes and unit steps, and the
+    inner slice feeds nothing else: one ``Slice`` over both axes instead (its starts, ends and
+    axes concatenated in the graph, since the tracer leaves the ends computed from the input's
+    shape). Unused ``Constant`` nodes are dropped after it. Returns whether it merged."""
+    from onnx import helper
+
+    nodes = list(graph.node)
+    producer = {o: n for n in nodes for o in n.output}
+    outer = producer.get(output)
+    inner = producer.get(outer.input[0]) if outer is not None and outer.op_type == "Slice" else None
+    if inner is None or inner.op_type != "Slice" or any(len(n.input) < 4 for n in (inner, outer)):
+        return False
+    if sum(inner.output[0] in n.input for n in nodes) != 1 or any(o.name == inner.output[0] for o in graph.output):
+        return False
+    axes = [_constant(graph, n.input[3]) for n in (inner, outer)]
+    steps = [_constant(graph, n.input[4]) if len(n.input) > 4 and n.input[4] else 1 for n in (inner, outer)]
+    if any(a is None for a in axes) or any(s is None or not np.all(np.asarray(s) == 1) for s in steps):
+        return False
+    flat = [int(a) % rank for a in np.concatenate([np.ravel(a) for a in axes])]
+    if len(set(flat)) != len(flat):
+        return False
+    tag = "semgrid_v2_crop"
+    merged = [helper.make_node("Concat", [inner.input[k], outer.input[k]], [f"{tag}_{what}"], axis=0)
+              for k, what in ((1, "starts"), (2, "ends"), (3, "axes"))]
+    merged.append(helper.make_node("Slice", [inner.input[0], f"{tag}_starts", f"{tag}_ends", f"{tag}_axes"],
+                                   [output]))
+    kept = []
+    for n in nodes:
+        if n is outer:
+            kept += merged
+        elif n is not inner:
+            kept.append(n)
+    while True:
+        used = {i for n in kept for i in n.input} | {o.name for o in graph.output}
+        dead = [n for n in kept if n.op_type == "Constant" and n.output[0] not in used]
+        if not dead:
+            break
+        kept = [n for n in kept if n not in dead]
+    del graph.node[:]
+    graph.node.extend(kept)
+    return True
+
+
 def upgrade_model(model):
     """A contract-v2 ``onnx.ModelProto`` from a contract-v1 one (which it checks first)."""
     import onnx
@@ -102,6 +167,7 @@ def upgrade_model(model):
         helper.make_node("ArgMax", [OUTPUT_NAME], ["semgrid_v2_argmax"], axis=1, keepdims=0, select_last_index=0),
         helper.make_node("Cast", ["semgrid_v2_argmax"], [CLASSES_NAME], to=TensorProto.UINT8),
     ]
+    merge_output_slices(g, OUTPUT_NAME, 4)
     body = list(g.node)
     del g.node[:]
     g.node.extend(nodes + body + tail)

@@ -15,7 +15,8 @@ from semgrid_train.predict import logits, open_model
 MODELS = REPO / "models"
 
 
-@pytest.mark.parametrize("name,limit,version", [("demo-m3l-ido.onnx", 8_000_000, "1"),
+@pytest.mark.parametrize("name,limit,version", [("demo-m3l-ido.onnx", 8_000_000, "2"),
+                                                ("demo-m3l-ido-v1.onnx", 8_000_000, "1"),
                                                 ("fixture-m3l-ido.onnx", 1_000_000, "1"),
                                                 ("fixture-m3l-ido-v2.onnx", 1_000_000, "2")])
 def test_committed_model_follows_the_contract(name, limit, version):
@@ -49,13 +50,15 @@ def compare_with_committed(remade, committed):
     assert (a.argmax(1) == b.argmax(1)).mean() >= 0.999
 
 
-def test_the_v2_fixture_is_the_upgrade_of_the_v1_fixture():
+@pytest.mark.parametrize("v1,v2", [("fixture-m3l-ido.onnx", "fixture-m3l-ido-v2.onnx"),
+                                   ("demo-m3l-ido-v1.onnx", "demo-m3l-ido.onnx")])
+def test_the_v2_files_are_the_upgrades_of_the_v1_files(v1, v2):
     import onnx
 
     from semgrid_train.upgrade import upgrade_model
 
-    made = upgrade_model(onnx.load(str(MODELS / "fixture-m3l-ido.onnx"))).SerializeToString()
-    assert made == (MODELS / "fixture-m3l-ido-v2.onnx").read_bytes(), "fixture-m3l-ido-v2.onnx: remake it with upgrade"
+    made = upgrade_model(onnx.load(str(MODELS / v1))).SerializeToString()
+    assert made == (MODELS / v2).read_bytes(), f"{v2}: remake it with upgrade from {v1}"
 
 
 def test_fixture_is_remade_from_scratch(tmp_path):

@@ -47,21 +47,49 @@ def test_predict_equals_argmax_of_pytorch_logits(exported, tiny_dataset, tmp_pat
     assert "mIoU" in report
 
 
-def test_export_contract_2_predicts_what_version_1_does(exported, tiny_dataset, tmp_path, capsys):
-    """``export --contract 2`` writes a v2 file, checked against PyTorch (its classes in every
-    cell); its predictions are the v1 file's."""
+def test_export_writes_version_2_which_predicts_what_version_1_does(exported, tiny_dataset, tmp_path, capsys):
+    """``export`` writes a v2 file by default, checked against PyTorch (its classes in every
+    cell); ``--contract 1`` writes v1, whose predictions are the v2 file's."""
     from semgrid_train.contract import check_file
 
-    ckpt, v1 = exported
-    v2 = tmp_path / "m2.onnx"
-    assert main(["export", str(ckpt), "-o", str(v2), "--contract", "2"]) == 0
-    assert "100.0000 % of cells" in capsys.readouterr().out
+    ckpt, v2 = exported
     assert check_file(v2).version == "2"
+    v1 = tmp_path / "m1.onnx"
+    assert main(["export", str(ckpt), "-o", str(v1), "--contract", "1"]) == 0
+    assert "contract version 1" in capsys.readouterr().out
+    assert check_file(v1).version == "1"
     layers_dir = tiny_dataset / "sequences" / "00" / "layers"
     for path, out in ((v1, tmp_path / "p1"), (v2, tmp_path / "p2")):
         assert main(["predict", str(path), str(layers_dir), "-o", str(out)]) == 0
     for f in sorted((tmp_path / "p1").glob("*.npy")):
         assert (np.load(f) == np.load(tmp_path / "p2" / f.name)).all(), f.name
+
+
+def test_export_half_keeps_float32_io_and_the_classes(exported, tiny_dataset, tmp_path, capsys):
+    """``export --half``: float16 initializers inside, float32 ``layers`` / ``logits`` and uint8
+    ``classes`` outside; onnxruntime's CPU provider runs it here, so the export checked its
+    classes (>= 99.5 % of cells equal PyTorch's float32 argmax), and so does this test."""
+    import onnx
+    from onnx import TensorProto
+
+    from semgrid_train.contract import check_file
+
+    ckpt, v2 = exported
+    half = tmp_path / "half.onnx"
+    assert main(["export", str(ckpt), "-o", str(half), "--half"]) == 0
+    out = capsys.readouterr().out
+    assert "float16" in out and "unchecked" not in out, out
+    assert check_file(half).version == "2"
+    m = onnx.load(str(half))
+    kinds = {i.data_type for i in m.graph.initializer if i.name.startswith("semgrid_v2") is False and len(i.dims) == 4}
+    assert kinds == {TensorProto.FLOAT16}, kinds
+    types = {v.name: v.type.tensor_type.elem_type for v in list(m.graph.input) + list(m.graph.output)}
+    assert types == {"layers": TensorProto.FLOAT, "classes": TensorProto.UINT8, "logits": TensorProto.FLOAT}
+    layers_dir = tiny_dataset / "sequences" / "00" / "layers"
+    for path, o in ((v2, tmp_path / "p2"), (half, tmp_path / "ph")):
+        assert main(["predict", str(path), str(layers_dir), "-o", str(o)]) == 0
+    for f in sorted((tmp_path / "p2").glob("*.npy")):
+        assert (np.load(f) == np.load(tmp_path / "ph" / f.name)).mean() >= 0.995, f.name
 
 
 def test_bad_layers_file_names_it_and_writes_nothing(exported, tmp_path):

@@ -54,10 +54,12 @@ pub enum BenchCmd {
     Infer(infer::InferBench),
     /// Time scan -> layers -> semantic grid on one scan, by stage (medians), so that a user sees
     /// where the time goes: layers (the mapper, one thread), normalise, run (ONNX Runtime),
-    /// argmax.
+    /// argmax (a contract-v2 model does the normalisation and the argmax inside its run). Several
+    /// models are timed side by side, in turn within every repetition.
     ///
-    /// Prints as its last line: pipeline model=<name> provider=<p> points=<n> layers_ms=<a>
-    /// normalise_ms=<b> run_ms=<c> argmax_ms=<d> total_ms=<sum>
+    /// Prints one line per model, in the order given, the last model's last: pipeline
+    /// model=<name> provider=<p> points=<n> layers_ms=<a> normalise_ms=<b> run_ms=<c>
+    /// argmax_ms=<d> total_ms=<sum>
     #[cfg(feature = "infer")]
     Pipeline(pipeline::PipelineBench),
 }
