@@ -24,6 +24,13 @@ fn training_package_tests_pass() {
         let _ = writeln!(std::io::stderr(), "NOTICE: {msg}");
         return;
     }
+    // The on-the-fly loader (`train --points`) computes layers with the Python binding.
+    let status = Command::new("bash")
+        .arg(root().join("gridpy/build.sh"))
+        .current_dir(root())
+        .status()
+        .expect("bash must start");
+    assert!(status.success(), "bash gridpy/build.sh failed: {status}");
     let status = Command::new(root().join("train/python"))
         .args([
             "-m",

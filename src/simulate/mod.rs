@@ -114,6 +114,13 @@ pub fn generate_scan(cfg: &SimConfig, k: usize) -> (Vec<u8>, Vec<u8>) {
     scan(&scene_for(cfg), cfg, k)
 }
 
+/// [`generate_scan`], and the laser ring of every point (0 the highest of the 64 beams, 63 the
+/// lowest; elevations from +2.0 deg to -24.9 deg), which a `.bin` file does not hold: for
+/// checking ring estimates.
+pub fn generate_scan_with_rings(cfg: &SimConfig, k: usize) -> (Vec<u8>, Vec<u8>, Vec<u8>) {
+    sensor::scan_with_rings(&scene_for(cfg), cfg, k)
+}
+
 fn scene_for(cfg: &SimConfig) -> Scene {
     let x_to = cfg.ego_speed * SCAN_PERIOD_S * cfg.scans as f64;
     Scene::generate(cfg.seed, -MAX_RANGE - 20.0, x_to + MAX_RANGE + 20.0)

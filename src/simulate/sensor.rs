@@ -38,6 +38,16 @@ pub(super) fn elevations() -> [f64; BEAMS] {
 
 /// Points (KITTI `.bin` bytes) and labels (`.label` bytes) of scan `k`.
 pub(super) fn scan(scene: &Scene, cfg: &SimConfig, k: usize) -> (Vec<u8>, Vec<u8>) {
+    let (pts, labs, _) = scan_with_rings(scene, cfg, k);
+    (pts, labs)
+}
+
+/// [`scan`], and the beam (laser ring, 0 the highest) of every point.
+pub(super) fn scan_with_rings(
+    scene: &Scene,
+    cfg: &SimConfig,
+    k: usize,
+) -> (Vec<u8>, Vec<u8>, Vec<u8>) {
     let time = k as f64 * SCAN_PERIOD_S;
     let (pos, yaw) = ego_pose(cfg, scene.layout.ego_lane_y(), k);
     let rot = Rotation3::from_axis_angle(&Vector3::z_axis(), yaw);
@@ -74,6 +84,7 @@ pub(super) fn scan(scene: &Scene, cfg: &SimConfig, k: usize) -> (Vec<u8>, Vec<u8
 
     let mut pts = Vec::with_capacity(BEAMS * AZIMUTH_STEPS * 16);
     let mut labs = Vec::with_capacity(BEAMS * AZIMUTH_STEPS * 4);
+    let mut rings = Vec::with_capacity(BEAMS * AZIMUTH_STEPS);
     let mut candidates = Vec::new();
     for step in 0..AZIMUTH_STEPS {
         let az_local =
@@ -141,9 +152,10 @@ pub(super) fn scan(scene: &Scene, cfg: &SimConfig, k: usize) -> (Vec<u8>, Vec<u8
                 pts.extend_from_slice(&v.to_le_bytes());
             }
             labs.extend_from_slice(&(u32::from(lab) | (u32::from(instance) << 16)).to_le_bytes());
+            rings.push(b as u8);
         }
     }
-    (pts, labs)
+    (pts, labs, rings)
 }
 
 /// A standard normal sample (Box-Muller).

@@ -24,6 +24,30 @@ def seqs_arg(s: str):
     return [v.zfill(2) if v.isdigit() else v for v in out]
 
 
+def point_options(p) -> None:
+    """The options of a loader that reads raw scans (``--points``)."""
+    p.add_argument("--mode", choices=("polar", "exact"), default="polar",
+                   help="with --points: how the layers are computed (default polar, about 5 ms a scan)")
+    p.add_argument("--height-offset", type=float, default=0.0,
+                   help="with --points: metres added to every height (as `semgrid dataset --height-offset`)")
+    p.add_argument("--label-config", help="with --points: a SemanticKITTI-style YAML (learning_map) for the "
+                                          "ground truth (default: SemanticKITTI's)")
+    p.add_argument("--rotate", type=float, default=0.0, metavar="DEG",
+                   help="with --points: turn each scan about the sensor's z axis by a yaw uniform in +-DEG "
+                        "(180: any heading; default 0)")
+    p.add_argument("--mirror", action="store_true", help="with --points: mirror half the scans (y -> -y)")
+    p.add_argument("--keep-rings", type=int, default=1, metavar="K",
+                   help="with --points: keep every K-th laser ring (from a random first one), as a sensor with "
+                        "1/K of the beams; rings are estimated from the elevation angle (docs/training.md)")
+    p.add_argument("--point-dropout", type=float, default=0.0, metavar="P",
+                   help="with --points: drop each point with probability P")
+    p.add_argument("--intensity-jitter", type=float, default=0.0, metavar="S",
+                   help="with --points: add N(0, S) to every remission, clipped to [0, 1]")
+    p.add_argument("--grid-augment", action=argparse.BooleanOptionalAction, default=True,
+                   help="with --points: the paper's grid-level flips and scale 0.8-1.2 after the point "
+                        "augmentation (default on; a --data run always has them)")
+
+
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m semgrid_train", description=(
         "Train semgrid's DeepLabV3 models on datasets written by `semgrid dataset`, export them as "
@@ -38,7 +62,13 @@ def parser() -> argparse.ArgumentParser:
         "with the full config) and RUN/best.pt (best validation mIoU). Several GPUs or nodes: start it "
         "with torchrun, e.g. `train/python -m torch.distributed.run --nproc_per_node 4 -m semgrid_train "
         "train ...` (DistributedDataParallel; --batch-size is per process)."))
-    t.add_argument("--data", required=True, help="dataset root (holding manifest.json)")
+    t.add_argument("--data", help="dataset root (holding manifest.json); with --points and --gt dense, the "
+                                   "dataset whose dense ground truth is used")
+    t.add_argument("--points", metavar="ROOT",
+                   help="train from raw scans instead: a SemanticKITTI root (sequences/SS/velodyne/*.bin and "
+                        "labels/*.label); the loader's workers compute the layers and the sparse ground truth "
+                        "with the Python binding (bash gridpy/build.sh), with the point augmentation below")
+    point_options(t)
     t.add_argument("--backbone", choices=BACKBONES, required=True,
                    help="m3l: MobileNetV3-Large (torchvision); x41 / x65: Xception-41 / -65 (timm)")
     t.add_argument("--inputs", choices=("i", "id", "ido"), required=True,
@@ -133,11 +163,16 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--provider", default="cpu", choices=("cpu", "cuda"))
     r.add_argument("--threads", type=int, default=0, help="intra-op threads (0: onnxruntime's default)")
 
-    b = sub.add_parser("bench-loader", help="training loader throughput, samples per second")
-    b.add_argument("--data", required=True)
+    b = sub.add_parser("bench-loader", help="training loader throughput, samples per second", description=(
+        "Samples per second of the training loader (augmentation and crop included, as in training): of a "
+        "dataset (--data, .npy or .npz as written), of raw scans (--points, layers and ground truth made in the "
+        "workers), or both, for every --workers count; one line per loader and worker count, timed in turn."))
+    b.add_argument("--data", help="a dataset root (semgrid dataset)")
+    b.add_argument("--points", metavar="ROOT", help="a SemanticKITTI root of raw scans")
+    point_options(b)
     b.add_argument("--inputs", choices=("i", "id", "ido"), default="ido")
     b.add_argument("--sequences", type=seqs_arg, default=DEFAULT_TRAIN)
-    b.add_argument("--workers", type=int)
+    b.add_argument("--workers", type=int, nargs="+", help="worker process counts (default: cores - 1, at most 8)")
     b.add_argument("--batch-size", type=int, default=4)
     b.add_argument("--batches", type=int, default=20)
     b.add_argument("--crop", type=crop_arg)

@@ -172,12 +172,16 @@ def scale_indices(n: int, centre: int, scale: float) -> np.ndarray:
 
 
 def augment(layers: np.ndarray, gt: np.ndarray, names, rng: np.random.Generator,
-            scale_range=(0.8, 1.2)):
+            scale_range=(0.8, 1.2), crop=None):
     """Random flips (x and y, each with probability 1/2) and a random scale in
     ``scale_range`` about the sensor cell, applied alike to ``layers`` (``(C, H, W)``, channels
     named by ``names``) and ``gt`` (``(H, W)``). Scaling picks the nearest source cell, so a
     value is never blended with a neighbour or with NaN; cells scaled in from outside the grid
-    are empty (NaN, observability 0) and unlabeled."""
+    are empty (NaN, observability 0) and unlabeled.
+
+    With ``crop = (h, w)``, then a random window of that size (:func:`random_crop`'s draws),
+    taken from the source cells directly: the same values as cropping the augmented grids,
+    without making the whole of them first."""
     s = rng.uniform(*scale_range)
     rows = scale_indices(ROWS, SENSOR_ROW, s)
     cols = scale_indices(COLS, SENSOR_COL, s)
@@ -185,6 +189,9 @@ def augment(layers: np.ndarray, gt: np.ndarray, names, rng: np.random.Generator,
         rows = rows[::-1]
     if rng.random() < 0.5:
         cols = cols[::-1]
+    if crop:
+        r, c = crop_origin(crop, rng)
+        rows, cols = rows[r:r + crop[0]], cols[c:c + crop[1]]
     out_l = layers[:, np.clip(rows, 0, None)][:, :, np.clip(cols, 0, None)]
     out_g = gt[np.clip(rows, 0, None)][:, np.clip(cols, 0, None)]
     outside = (rows < 0)[:, None] | (cols < 0)[None, :]
@@ -194,11 +201,16 @@ def augment(layers: np.ndarray, gt: np.ndarray, names, rng: np.random.Generator,
     return out_l, out_g
 
 
+def crop_origin(size, rng: np.random.Generator) -> tuple[int, int]:
+    """The top-left cell of a random ``size = (h, w)`` window of the grid."""
+    h, w = size
+    return int(rng.integers(0, ROWS - h + 1)), int(rng.integers(0, COLS - w + 1))
+
+
 def random_crop(layers: np.ndarray, gt: np.ndarray, size, rng: np.random.Generator):
     """A random ``size = (h, w)`` window of both."""
     h, w = size
-    r = int(rng.integers(0, ROWS - h + 1))
-    c = int(rng.integers(0, COLS - w + 1))
+    r, c = crop_origin(size, rng)
     return layers[:, r:r + h, c:c + w], gt[r:r + h, c:c + w]
 
 
@@ -255,10 +267,7 @@ class GridDataset:
 
         layers, gt = self.raw(i)
         if self.augment:
-            rng = self.rng()
-            layers, gt = augment(layers, gt, self.channels, rng)
-            if self.crop:
-                layers, gt = random_crop(layers, gt, self.crop, rng)
+            layers, gt = augment(layers, gt, self.channels, self.rng(), crop=self.crop)
         x = normalise(layers, self.spec)
         return torch.from_numpy(x), torch.from_numpy(gt.astype(np.int64))
 

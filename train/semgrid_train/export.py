@@ -105,6 +105,10 @@ def compare(model, session, contract, x: np.ndarray, layers: np.ndarray | None =
 def real_input(state: dict, check_data: str | None, channels, spec) -> tuple[np.ndarray, np.ndarray, str] | None:
     """The first scan of the check data: its normalised channels, its raw layers, its file."""
     root = check_data or state["config"]["data"]
+    if root is None:
+        log.warning("no real check input (a --points run has no dataset; give --check-data DS); "
+                    "checking on random input only")
+        return None
     try:
         m = Manifest.read(root)
         seqs = state["config"]["val_sequences"] or state["config"]["train_sequences"]

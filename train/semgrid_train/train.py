@@ -55,7 +55,7 @@ class TrainConfig:
     and every checkpoint, where ``export`` reads it; a resumed run reads it back
     (``from_dict``)."""
 
-    data: str
+    data: str | None
     backbone: str
     inputs: str
     gt: str
@@ -87,6 +87,24 @@ class TrainConfig:
     class_weight_values: list | None = None
     dataset: dict | None = None
     tool_versions: dict | None = None
+    # Training from raw scans (--points ROOT): the layers and ground truth made in the loader,
+    # with point-space augmentation (see points.py).
+    points: str | None = None
+    mode: str = "polar"
+    height_offset: float = 0.0
+    label_config: str | None = None
+    rotate: float = 0.0
+    mirror: bool = False
+    keep_rings: int = 1
+    point_dropout: float = 0.0
+    intensity_jitter: float = 0.0
+    grid_augment: bool = True
+
+    def point_augment(self):
+        from .points import PointAugment
+
+        return PointAugment(rotate=self.rotate, mirror=self.mirror, keep_rings=self.keep_rings,
+                            point_dropout=self.point_dropout, intensity_jitter=self.intensity_jitter)
 
     @classmethod
     def from_args(cls, args) -> "TrainConfig":
@@ -95,8 +113,30 @@ class TrainConfig:
         if batch < 2:
             raise SystemExit("--batch-size must be at least 2 per process: the ASPP's image-pooling branch "
                              "normalises over the batch (one 1 x 1 value per channel and grid)")
+        points = getattr(args, "points", None)
+        if args.data is None and points is None:
+            raise SystemExit("give --data DS (a `semgrid dataset`) or --points ROOT (raw SemanticKITTI scans)")
+        if points is not None and args.gt == "dense" and args.data is None:
+            raise SystemExit("--points with --gt dense needs --data DS: a dataset of the same scans made once with "
+                             "`semgrid dataset ROOT -o DS --dense`, whose dense ground truth is used")
+        if points is None and any(getattr(args, k, None) for k in ("rotate", "mirror", "point_dropout",
+                                                                     "intensity_jitter")):
+            raise SystemExit("--rotate, --mirror, --point-dropout and --intensity-jitter act on the points: "
+                             "they need --points ROOT")
+        if points is None and (getattr(args, "keep_rings", 1) or 1) > 1:
+            raise SystemExit("--keep-rings acts on the points: it needs --points ROOT")
         return cls(
-            data=str(Path(args.data).resolve()),
+            points=str(Path(points).resolve()) if points else None,
+            mode=getattr(args, "mode", "polar"),
+            height_offset=getattr(args, "height_offset", 0.0),
+            label_config=str(Path(args.label_config).resolve()) if getattr(args, "label_config", None) else None,
+            rotate=getattr(args, "rotate", 0.0),
+            mirror=getattr(args, "mirror", False),
+            keep_rings=getattr(args, "keep_rings", 1),
+            point_dropout=getattr(args, "point_dropout", 0.0),
+            intensity_jitter=getattr(args, "intensity_jitter", 0.0),
+            grid_augment=getattr(args, "grid_augment", True),
+            data=str(Path(args.data).resolve()) if args.data else None,
             backbone=args.backbone,
             inputs=args.inputs,
             gt=args.gt,
@@ -286,26 +326,73 @@ def run(args) -> Path:
     dist = Distributed(args.device)
     out = Path(args.out)
     cfg, state = start_or_resume(args, out)
-    manifest = Manifest.read(cfg.data)
-    train = manifest.samples(cfg.train_sequences, cfg.gt)
-    val = manifest.samples(cfg.val_sequences, cfg.gt) if cfg.val_sequences else []
-    if not train:
-        raise SystemExit(f"{cfg.data}: no labelled scans in training sequences {cfg.train_sequences}")
     channels = INPUT_SETS[cfg.inputs]
     show = progress_factory(dist.main)
-    if state is None:
-        describe_training_data(cfg, manifest, train, val, channels, show)
-        if dist.main:
-            out.mkdir(parents=True, exist_ok=True)
-            (out / "config.json").write_text(json.dumps(cfg.to_dict(), indent=2) + "\n")
+    if cfg.points:
+        train_ds, val_ds = point_datasets(cfg, state, channels, dist, show)
+        train, val = train_ds.samples, val_ds.samples
+    else:
+        manifest = Manifest.read(cfg.data)
+        train = manifest.samples(cfg.train_sequences, cfg.gt)
+        val = manifest.samples(cfg.val_sequences, cfg.gt) if cfg.val_sequences else []
+        if not train:
+            raise SystemExit(f"{cfg.data}: no labelled scans in training sequences {cfg.train_sequences}")
+        if state is None:
+            describe_training_data(cfg, manifest, train, val, channels, show)
+        train_ds = GridDataset(train, channels, cfg.normalisation, augment=True,
+                               crop=tuple(cfg.crop) if cfg.crop else None, seed=cfg.seed, rank=dist.rank)
+        val_ds = GridDataset(val, channels, cfg.normalisation)
+    if state is None and dist.main:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "config.json").write_text(json.dumps(cfg.to_dict(), indent=2) + "\n")
     session = Session.build(cfg, state, len(channels), dist)
-    train_ds = GridDataset(train, channels, cfg.normalisation, augment=True,
-                           crop=tuple(cfg.crop) if cfg.crop else None, seed=cfg.seed, rank=dist.rank)
-    val_ds = GridDataset(val, channels, cfg.normalisation)
     sampler, loader = make_loader(cfg, train_ds, len(train), dist)
     train_loop(cfg, session, sampler, loader, val_ds if val else None, out, dist)
     dist.close()
     return out / "checkpoint.pt"
+
+
+def point_datasets(cfg: TrainConfig, state, channels, dist, show):
+    """The training and validation datasets of a ``--points`` run; for a new run, first its
+    data-derived settings (normalisation statistics and class weights from an even spread of
+    ``--stats-scans`` unaugmented training scans)."""
+    from .points import PointDataset, scan_samples
+
+    dense_from = cfg.data if cfg.gt == "dense" else None
+    train = scan_samples(cfg.points, cfg.train_sequences, dense_from)
+    val = scan_samples(cfg.points, cfg.val_sequences, dense_from) if cfg.val_sequences else []
+    if not train:
+        raise SystemExit(f"{cfg.points}: no labelled scans in training sequences {cfg.train_sequences}")
+    common = dict(mode=cfg.mode, height_offset=cfg.height_offset, label_map=cfg.label_config, gt=cfg.gt)
+    train_ds = PointDataset(train, channels, cfg.normalisation, augment=True,
+                            crop=tuple(cfg.crop) if cfg.crop else None, seed=cfg.seed, rank=dist.rank,
+                            points=cfg.point_augment(), grid_augment=cfg.grid_augment, **common)
+    train_ds.prepare()
+    if state is None:
+        random.seed(cfg.seed)
+        np.random.seed(cfg.seed)
+        torch.manual_seed(cfg.seed)
+        picks = list(range(len(train)))
+        if cfg.stats_scans and len(picks) > cfg.stats_scans:
+            picks = np.linspace(0, len(picks) - 1, cfg.stats_scans).round().astype(int).tolist()
+        acc = StatsAccumulator(tuple(channels))
+        cells = np.zeros(len(CLASS_NAMES), np.float64)
+        for i in show(picks, "normalisation statistics and class counts"):
+            layers, gt = train_ds.raw(i)
+            acc.add(layers)
+            cells += np.bincount(gt[gt != IGNORE], minlength=len(CLASS_NAMES))[:len(CLASS_NAMES)]
+        cfg.normalisation = acc.spec()
+        train_ds.spec = cfg.normalisation
+        w = class_weights(cells, cfg.class_weights)
+        cfg.class_weight_values = None if w is None else [float(v) for v in w]
+        cfg.dataset = {"root": cfg.points, "source": "points", "train_sequences": cfg.train_sequences,
+                       "val_sequences": cfg.val_sequences, "train_scans": len(train), "val_scans": len(val),
+                       "ground_truth": cfg.gt, "dense_from": dense_from, "mode": cfg.mode,
+                       "augmentation": dataclasses.asdict(cfg.point_augment()) | {"grid": cfg.grid_augment},
+                       "stats_scans": len(picks)}
+        cfg.tool_versions = tool_versions()
+    val_ds = PointDataset(val, channels, cfg.normalisation, **common)
+    return train_ds, val_ds
 
 
 def setup_process(args) -> None:

@@ -88,3 +88,19 @@ def test_crop_takes_the_same_window_of_both():
     assert cl.shape == (5, 64, 128) and cg.shape == (64, 128)
     r0, c0 = int(cl[1, 0, 0]), int(cl[2, 0, 0])
     np.testing.assert_array_equal(cg, gt[r0:r0 + 64, c0:c0 + 128])
+
+
+def test_augment_with_a_crop_is_the_crop_of_the_augmented_grids():
+    """The fused crop takes the same random draws and gives the same values as augmenting the
+    whole grids and cropping after."""
+    rng = np.random.default_rng(5)
+    layers = rng.normal(size=(5, 501, 1001)).astype(np.float32)
+    layers[:, rng.random((501, 1001)) < 0.3] = np.nan
+    gt = rng.integers(0, 12, (501, 1001)).astype(np.uint8)
+    for seed in range(6):
+        a_l, a_g = augment(layers, gt, LAYER_NAMES, np.random.default_rng(seed), crop=(128, 256))
+        r = np.random.default_rng(seed)
+        w_l, w_g = augment(layers, gt, LAYER_NAMES, r)
+        w_l, w_g = random_crop(w_l, w_g, (128, 256), r)
+        assert a_l.shape == (5, 128, 256) and np.array_equal(a_l, w_l, equal_nan=True)
+        assert np.array_equal(a_g, w_g)
