@@ -218,21 +218,13 @@ def worker_seed(seed: int, rank: int, epoch: int, worker: int) -> int:
     return (seed * 1_000_003 + rank * 10_007 + epoch * 101 + worker) % (2**32)
 
 
-class GridDataset:
-    """A map-style dataset of (normalised channels, labels) pairs.
+class SeededDataset:
+    """What the training datasets share: their samples, and a random stream per epoch and
+    worker process (set by :meth:`set_epoch` and the worker's id), so that a run is
+    reproducible for a seed."""
 
-    ``augment`` applies :func:`augment` and, with ``crop``, :func:`random_crop`; the random
-    stream of each worker process is set by :meth:`set_epoch` and the worker's id, so that a
-    run is reproducible for a seed.
-    """
-
-    def __init__(self, samples, channels, spec, augment=False, crop=None, seed=0, rank=0):
+    def __init__(self, samples, seed=0, rank=0):
         self.samples = list(samples)
-        self.channels = tuple(channels)
-        self.indices = [LAYER_NAMES.index(c) for c in self.channels]
-        self.spec = spec
-        self.augment = augment
-        self.crop = crop
         self.seed = seed
         self.rank = rank
         self.epoch = 0
@@ -254,6 +246,22 @@ class GridDataset:
             self._rng = np.random.default_rng(worker_seed(self.seed, self.rank, *key))
             self._rng_key = key
         return self._rng
+
+
+class GridDataset(SeededDataset):
+    """A map-style dataset of (normalised channels, labels) pairs.
+
+    ``augment`` applies :func:`augment` and, with ``crop``, its crop; the random stream is
+    :class:`SeededDataset`'s.
+    """
+
+    def __init__(self, samples, channels, spec, augment=False, crop=None, seed=0, rank=0):
+        super().__init__(samples, seed, rank)
+        self.channels = tuple(channels)
+        self.indices = [LAYER_NAMES.index(c) for c in self.channels]
+        self.spec = spec
+        self.augment = augment
+        self.crop = crop
 
     def raw(self, i: int):
         """The scan's selected channels (raw values) and its labels."""

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from .contract import IGNORE, LAYER_NAMES
-from .data import DataError, Manifest, augment, load_grid, random_crop, worker_seed
+from .data import DataError, Manifest, SeededDataset, augment, load_grid, random_crop
 from .normalise import normalise
 
 
@@ -215,7 +215,7 @@ def scan_samples(root, sequences, dense_from=None, labelled=True) -> list[ScanSa
     return out
 
 
-class PointDataset:
+class PointDataset(SeededDataset):
     """A map-style dataset of (normalised channels, labels) pairs made from raw scans.
 
     The same interface and random streams as :class:`~semgrid_train.data.GridDataset`: with
@@ -226,45 +226,24 @@ class PointDataset:
     def __init__(self, samples, channels, spec, augment=False, crop=None, seed=0, rank=0, mode="polar",
                  height_offset=0.0, points: PointAugment | None = None, grid_augment=True, label_map=None,
                  gt="sparse"):
-        self.samples = list(samples)
+        super().__init__(samples, seed, rank)
         self.channels = tuple(channels)
         self.indices = [LAYER_NAMES.index(c) for c in self.channels]
         self.spec = spec
         self.augment = augment
         self.crop = crop
-        self.seed = seed
-        self.rank = rank
-        self.epoch = 0
         self.mode = mode
         self.height_offset = height_offset
         self.points = points or PointAugment()
         self.grid_augment = grid_augment
         self.label_map = label_map
         self.gt = gt
-        self._rng = None
-        self._rng_key = None
         self._mapper = None
 
     def prepare(self) -> None:
         """Builds the polar table in this process (call before the workers fork)."""
         if self.mode == "polar":
             binding().build_polar_table()
-
-    def set_epoch(self, epoch: int) -> None:
-        self.epoch = epoch
-
-    def __len__(self) -> int:
-        return len(self.samples)
-
-    def rng(self) -> np.random.Generator:
-        import torch.utils.data
-
-        info = torch.utils.data.get_worker_info()
-        key = (self.epoch, info.id if info else 0)
-        if self._rng_key != key:
-            self._rng = np.random.default_rng(worker_seed(self.seed, self.rank, *key))
-            self._rng_key = key
-        return self._rng
 
     def mapper(self):
         if self._mapper is None:
