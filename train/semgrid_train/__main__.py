@@ -1,4 +1,4 @@
-"""``python -m semgrid_train``: train, export, upgrade, predict, bench-loader."""
+"""``python -m semgrid_train``: train, export, upgrade, predict, domain-gap, bench-loader."""
 
 from __future__ import annotations
 
@@ -163,6 +163,18 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--provider", default="cpu", choices=("cpu", "cuda"))
     r.add_argument("--threads", type=int, default=0, help="intra-op threads (0: onnxruntime's default)")
 
+    g = sub.add_parser("domain-gap", help="how far simulated scans are from real ones, without labels",
+                       description=(
+        "Compare the scans of two SemanticKITTI roots without reading any label: per-layer value distributions, "
+        "observed cells and points per cell against range, points per laser ring, intensity against range and "
+        "incidence, the height profile across the street, and the scan envelope (points, in-grid share, median "
+        "and p90 range, ground share, mean remission). Prints one distance per statistic (Wasserstein-1 for "
+        "distributions, mean absolute difference for profiles, distance from the real range for the envelope)."))
+    g.add_argument("--real", required=True, help="the real scans' root (only its velodyne/*.bin are read)")
+    g.add_argument("--sim", required=True, help="the simulated scans' root")
+    g.add_argument("--other", action="append", help="another root to compare with the real one; repeatable")
+    g.add_argument("--json", help="also write the table as JSON")
+
     b = sub.add_parser("bench-loader", help="training loader throughput, samples per second", description=(
         "Samples per second of the training loader (augmentation and crop included, as in training): of a "
         "dataset (--data, .npy or .npz as written), of raw scans (--points, layers and ground truth made in the "
@@ -201,6 +213,10 @@ def main(argv=None) -> int:
             from .predict import predict_dir
 
             predict_dir(args)
+        elif args.cmd == "domain-gap":
+            from .domain_gap import domain_gap
+
+            domain_gap(args)
         elif args.cmd == "bench-loader":
             from .bench import bench_loader
 
