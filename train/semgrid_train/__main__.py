@@ -50,13 +50,15 @@ def point_options(p) -> None:
 
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m semgrid_train", description=(
-        "Train semgrid's DeepLabV3 models on datasets written by `semgrid dataset`, export them as "
-        "ONNX files of the model contract (version 1, or 2), upgrade v1 files to v2, and predict semantic "
-        "grids with them."))
+        "Train semgrid's DeepLabV3 models on datasets written by `semgrid dataset` or on raw scans, export "
+        "them as ONNX files of the model contract (version 2, or 1), upgrade v1 files to v2, predict semantic "
+        "grids with them, and measure how far simulated scans are from real ones."))
     sub = p.add_subparsers(dest="cmd", required=True)
 
-    t = sub.add_parser("train", help="train a model on a semgrid dataset", description=(
-        "Train DeepLabV3 on a dataset written by `semgrid dataset` (its manifest.json lists the scans). "
+    t = sub.add_parser("train", help="train a model on a semgrid dataset or on raw scans", description=(
+        "Train DeepLabV3 on a dataset written by `semgrid dataset` (--data; its manifest.json lists the scans), "
+        "or on raw SemanticKITTI scans whose layers and ground truth the loader makes itself, with augmentation "
+        "on the points (--points; docs/training.md, Training from raw scans). "
         "Writes RUN/config.json, RUN/metrics.csv (validation IoU per class every --val-every iterations; "
         "TensorBoard logs in RUN/tensorboard when tensorboard is installed), RUN/checkpoint.pt (latest, "
         "with the full config) and RUN/best.pt (best validation mIoU). Several GPUs or nodes: start it "
