@@ -109,6 +109,57 @@ pub struct Segmenter {
     /// them, per batch size).
     options_logits: Option<RunOptions<ort::session::HasSelectedOutputs>>,
     provider: Provider,
+    /// Contract v2 on a GPU provider: page-locked host memory for the input, which the GPU
+    /// reads by DMA (pageable memory goes through a staging copy of ONNX Runtime's); the
+    /// layers are copied into it per call. None on the CPU, or where CUDA's pinned allocator
+    /// is not available.
+    pinned: Option<Pinned>,
+}
+
+/// A page-locked input tensor (`[batch, 5, 501, 1001]`) and the allocator it comes from.
+struct Pinned {
+    allocator: ort::memory::Allocator,
+    input: Option<(usize, Tensor<f32>)>,
+}
+
+impl Pinned {
+    /// CUDA's pinned allocator for `session` on device `device`, if ONNX Runtime has one.
+    fn new(session: &Session, device: i32) -> Option<Self> {
+        use ort::memory::{AllocationDevice, Allocator, AllocatorType, MemoryInfo, MemoryType};
+        let info = MemoryInfo::new(
+            AllocationDevice::CUDA_PINNED,
+            device,
+            AllocatorType::Device,
+            MemoryType::CPUInput,
+        );
+        match info.and_then(|i| Allocator::new(session, i)) {
+            Ok(allocator) => Some(Self {
+                allocator,
+                input: None,
+            }),
+            Err(e) => {
+                log::warn!("no page-locked input memory ({e}): the GPU reads pageable memory");
+                None
+            }
+        }
+    }
+
+    /// The input tensor for `batch` scans, the layers of `scans` copied in.
+    fn fill(&mut self, scans: &[GridLayers<'_>]) -> Result<&Tensor<f32>, Error> {
+        let batch = scans.len();
+        if self.input.as_ref().map(|(b, _)| *b) != Some(batch) {
+            let shape = [batch, gridcore::LAYER_COUNT, gridcore::ROWS, gridcore::COLS];
+            self.input = Some((batch, Tensor::<f32>::new(&self.allocator, shape)?));
+        }
+        let Some((_, tensor)) = self.input.as_mut() else {
+            return Err(Error::Model("no pinned input tensor".into()));
+        };
+        let (_, dst) = tensor.extract_tensor_mut();
+        for (layers, d) in scans.iter().zip(dst.chunks_exact_mut(LAYERS_LEN)) {
+            d.copy_from_slice(layers.as_slice());
+        }
+        Ok(tensor)
+    }
 }
 
 /// One input channel while it is normalised: its raw layer, its normalisation and, for a
@@ -211,6 +262,17 @@ fn run_session_v2<R>(
 ) -> Result<R, Error> {
     let shape = [batch, gridcore::LAYER_COUNT, gridcore::ROWS, gridcore::COLS];
     let input = TensorRef::from_array_view((shape, input))?;
+    run_v2_on(session, options, input.into(), batch, f)
+}
+
+/// [`run_session_v2`] on an input value already made (`[batch, 5, 501, 1001]`).
+fn run_v2_on<R>(
+    session: &mut Session,
+    options: &RunOptions<ort::session::HasSelectedOutputs>,
+    input: ort::session::SessionInputValue<'_>,
+    batch: usize,
+    f: impl FnOnce(&[u8], &[f32]) -> R,
+) -> Result<R, Error> {
     let outputs = session.run_with_options(ort::inputs!["layers" => input], options)?;
     let (_, classes) = outputs["classes"].try_extract_tensor::<u8>()?;
     if classes.len() != batch * CELLS {
@@ -271,6 +333,7 @@ impl Segmenter {
             return Err(Error::Model(format!("{}: no such file", path.display())));
         }
         let rt = runtime(options.runtime_library.as_deref())?;
+        let device = options.device_id;
         let (mut builder, provider) =
             choose_provider(&options, Session::builder(&rt.env)?, &rt.library)?;
         if options.intra_threads > 0 {
@@ -313,6 +376,12 @@ impl Segmenter {
             1 => (vec![0.0; c * CELLS], run_options(1)?),
             _ => (Vec::new(), run_options_v2(1, false)?),
         };
+        let pinned = match provider {
+            Provider::Cuda | Provider::TensorRt if contract.version == 2 => {
+                Pinned::new(&session, device)
+            }
+            _ => None,
+        };
         Ok(Self {
             session,
             contract,
@@ -322,6 +391,7 @@ impl Segmenter {
             options,
             options_logits: None,
             provider,
+            pinned,
         })
     }
 
@@ -519,27 +589,39 @@ impl Segmenter {
         probabilities: Option<&mut [f32]>,
     ) -> Result<(), Error> {
         let n = batch.len();
-        if n > 1 {
+        if n > 1 && self.pinned.is_none() {
             self.copy_batch(batch)?;
         }
         let with_logits = probabilities.is_some();
         self.v2_batch(n, with_logits)?;
         let options = v2_options(&self.options, &self.options_logits, with_logits)?;
+        if let Some(pinned) = self.pinned.as_mut() {
+            let input = pinned.fill(batch)?;
+            return run_v2_on(&mut self.session, options, input.into(), n, |c, l| {
+                write_v2(c, l, classes, probabilities)
+            });
+        }
         let input: &[f32] = match batch {
             [one] => one.as_slice(),
             _ => &self.input,
         };
         run_session_v2(&mut self.session, options, input, n, |c, l| {
-            classes.copy_from_slice(c);
-            if let Some(p) = probabilities {
-                for (l, p) in l
-                    .chunks_exact(CLASSES * CELLS)
-                    .zip(p.chunks_exact_mut(CLASSES * CELLS))
-                {
-                    softmax(l, p);
-                }
-            }
+            write_v2(c, l, classes, probabilities)
         })
+    }
+}
+
+/// A contract-v2 run's class ids `c` into `classes` and, when asked, the softmax of its logits
+/// `l` into `probabilities`.
+fn write_v2(c: &[u8], l: &[f32], classes: &mut [u8], probabilities: Option<&mut [f32]>) {
+    classes.copy_from_slice(c);
+    if let Some(p) = probabilities {
+        for (l, p) in l
+            .chunks_exact(CLASSES * CELLS)
+            .zip(p.chunks_exact_mut(CLASSES * CELLS))
+        {
+            softmax(l, p);
+        }
     }
 }
 
