@@ -219,12 +219,18 @@ def worker_seed(seed: int, rank: int, epoch: int, worker: int) -> int:
 
 
 class SeededDataset:
-    """What the training datasets share: their samples, and a random stream per epoch and
-    worker process (set by :meth:`set_epoch` and the worker's id), so that a run is
+    """What the training datasets share: their samples, the channels they feed (``channels``,
+    layer names, normalised by ``spec``), whether they augment and crop, and a random stream per
+    epoch and worker process (set by :meth:`set_epoch` and the worker's id), so that a run is
     reproducible for a seed."""
 
-    def __init__(self, samples, seed=0, rank=0):
+    def __init__(self, samples, channels, spec, augment=False, crop=None, seed=0, rank=0):
         self.samples = list(samples)
+        self.channels = tuple(channels)
+        self.indices = [LAYER_NAMES.index(c) for c in self.channels]
+        self.spec = spec
+        self.augment = augment
+        self.crop = crop
         self.seed = seed
         self.rank = rank
         self.epoch = 0
@@ -254,14 +260,6 @@ class GridDataset(SeededDataset):
     ``augment`` applies :func:`augment` and, with ``crop``, its crop; the random stream is
     :class:`SeededDataset`'s.
     """
-
-    def __init__(self, samples, channels, spec, augment=False, crop=None, seed=0, rank=0):
-        super().__init__(samples, seed, rank)
-        self.channels = tuple(channels)
-        self.indices = [LAYER_NAMES.index(c) for c in self.channels]
-        self.spec = spec
-        self.augment = augment
-        self.crop = crop
 
     def raw(self, i: int):
         """The scan's selected channels (raw values) and its labels."""

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .contract import IGNORE, LAYER_NAMES
+from .contract import IGNORE
 from .data import DataError, Manifest, SeededDataset, augment, load_grid, random_crop
 from .normalise import normalise
 
@@ -226,12 +226,7 @@ class PointDataset(SeededDataset):
     def __init__(self, samples, channels, spec, augment=False, crop=None, seed=0, rank=0, mode="polar",
                  height_offset=0.0, points: PointAugment | None = None, grid_augment=True, label_map=None,
                  gt="sparse"):
-        super().__init__(samples, seed, rank)
-        self.channels = tuple(channels)
-        self.indices = [LAYER_NAMES.index(c) for c in self.channels]
-        self.spec = spec
-        self.augment = augment
-        self.crop = crop
+        super().__init__(samples, channels, spec, augment, crop, seed, rank)
         self.mode = mode
         self.height_offset = height_offset
         self.points = points or PointAugment()
