@@ -154,11 +154,15 @@ impl Pinned {
         let Some((_, tensor)) = self.input.as_mut() else {
             return Err(Error::Model("no pinned input tensor".into()));
         };
-        let (_, dst) = tensor.extract_tensor_mut();
-        for (layers, d) in scans.iter().zip(dst.chunks_exact_mut(LAYERS_LEN)) {
-            d.copy_from_slice(layers.as_slice());
-        }
+        copy_layers(scans, tensor.extract_tensor_mut().1);
         Ok(tensor)
+    }
+}
+
+/// The layers of `scans` into `dst`, scan after scan (`LAYERS_LEN` values each).
+fn copy_layers(scans: &[GridLayers<'_>], dst: &mut [f32]) {
+    for (layers, d) in scans.iter().zip(dst.chunks_exact_mut(LAYERS_LEN)) {
+        d.copy_from_slice(layers.as_slice());
     }
 }
 
@@ -436,9 +440,7 @@ impl Segmenter {
     fn copy_batch(&mut self, batch: &[GridLayers<'_>]) -> Result<(), Error> {
         self.set_batch(batch.len())?;
         self.input.resize(batch.len() * LAYERS_LEN, 0.0);
-        for (layers, dst) in batch.iter().zip(self.input.chunks_exact_mut(LAYERS_LEN)) {
-            dst.copy_from_slice(layers.as_slice());
-        }
+        copy_layers(batch, &mut self.input);
         Ok(())
     }
 

@@ -92,14 +92,10 @@ fn points_of<'a>(
             )));
         }
     }
-    let bytes: &[u8] = bytemuck_cast(values);
+    // The values' bytes, read in place.
+    let bytes: &[u8] = bytemuck::cast_slice(values);
     StridedPoints::new(bytes, shape[0], PointLayout::KITTI)
         .map_err(|e| PyValueError::new_err(format!("points: {e}")))
-}
-
-/// `&[f32]` as its bytes (what `StridedPoints` reads), without a copy.
-fn bytemuck_cast(values: &[f32]) -> &[u8] {
-    bytemuck::cast_slice(values)
 }
 
 /// The layers array a compute writes into: a new one, or the caller's `out`, checked.
@@ -283,10 +279,21 @@ fn read_scan<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyArray
     let bytes = py
         .detach(|| semgrid::io::read_scan_bytes(&path))
         .map_err(read_error)?;
-    let values: Vec<f32> = bytes
-        .chunks_exact(4)
-        .map(|c| f32::from_ne_bytes([c[0], c[1], c[2], c[3]]))
-        .collect();
+    // `read_scan_bytes` hands the records over in native byte order.
+    points_array(
+        py,
+        bytes
+            .chunks_exact(4)
+            .map(|c| f32::from_ne_bytes([c[0], c[1], c[2], c[3]])),
+    )
+}
+
+/// KITTI records' values (x, y, z, remission, point after point) as a float32 `(N, 4)` array.
+fn points_array<'py>(
+    py: Python<'py>,
+    values: impl Iterator<Item = f32>,
+) -> PyResult<Bound<'py, PyArray2<f32>>> {
+    let values: Vec<f32> = values.collect();
     let n = values.len() / 4;
     PyArray1::from_vec(py, values)
         .reshape([n, 4])
@@ -334,18 +341,14 @@ fn simulate_scan<'py>(
     };
     let (bin, labels, rings) =
         py.detach(|| semgrid::simulate::generate_scan_with_rings(&cfg, index));
-    let values: Vec<f32> = bin
-        .chunks_exact(4)
-        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-        .collect();
-    let words: Vec<u32> = labels
-        .chunks_exact(4)
-        .map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-        .collect();
-    let n = words.len();
-    let points = PyArray1::from_vec(py, values)
-        .reshape([n, 4])
-        .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+    // The simulator writes what a `.bin` and a `.label` file hold: little-endian words.
+    let points = points_array(
+        py,
+        bin.chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])),
+    )?;
+    let words = semgrid::kitti::parse_labels(&labels, bin.len() / 16, "simulated scan")
+        .map_err(|e| PyRuntimeError::new_err(format!("{e:#}")))?;
     Ok((
         points,
         PyArray1::from_vec(py, words),

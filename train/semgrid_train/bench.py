@@ -20,6 +20,12 @@ def repeated(samples, need: int):
     return list(samples) * -(-need // len(samples))
 
 
+def probe_spec(dataset_type, samples, channels, **kw) -> list[dict]:
+    """Normalisation statistics of the first 8 of ``samples``, read by ``dataset_type``."""
+    probe = dataset_type(samples[:8], channels, None, **kw)
+    return compute_stats((probe.raw(i)[0] for i in range(len(probe))), channels)
+
+
 def loaders(args):
     """``(name, dataset)`` of each loader the arguments ask for, with normalisation statistics
     from their first 8 scans."""
@@ -30,20 +36,17 @@ def loaders(args):
         m = Manifest.read(args.data)
         # Scans without labels (e.g. unlabelled real ones) are timed with their layers only.
         samples = m.samples(args.sequences, "sparse") or m.samples(args.sequences, None)
-        probe = GridDataset(samples[:8], channels, None)
-        spec = compute_stats((probe.raw(i)[0] for i in range(len(probe))), channels)
+        spec = probe_spec(GridDataset, samples, channels)
         out.append((f"format={m.ext}", GridDataset(repeated(samples, need), channels, spec, augment=True,
                                                    crop=args.crop)))
     if args.points:
         from .points import PointAugment, PointDataset, scan_samples
 
         samples = scan_samples(args.points, args.sequences, labelled=False)
-        aug = PointAugment(rotate=args.rotate, mirror=args.mirror, keep_rings=args.keep_rings,
-                           point_dropout=args.point_dropout, intensity_jitter=args.intensity_jitter)
         common = dict(mode=args.mode, height_offset=args.height_offset, label_map=args.label_config)
-        probe = PointDataset(samples[:8], channels, None, **common)
-        spec = compute_stats((probe.raw(i)[0] for i in range(len(probe))), channels)
-        ds = PointDataset(repeated(samples, need), channels, spec, augment=True, crop=args.crop, points=aug,
+        spec = probe_spec(PointDataset, samples, channels, **common)
+        ds = PointDataset(repeated(samples, need), channels, spec, augment=True, crop=args.crop,
+                          points=PointAugment.of(args),
                           grid_augment=args.grid_augment, **common)
         ds.prepare()
         out.append((f"format=points mode={args.mode} rotate={args.rotate:g} mirror={int(args.mirror)} "

@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .points import binding, estimate_rings
+from .points import binding, cell_centres, cells_of, estimate_rings
 
 RANGE_BINS = np.arange(0.0, 50.0 + 1e-9, 5.0)
 LATERAL_BINS = np.arange(0.0, 25.0 + 1e-9, 1.0)
@@ -56,10 +56,7 @@ def scans_of(root) -> list[Path]:
 
 def cell_ranges() -> tuple[np.ndarray, np.ndarray]:
     """Each cell's distance from the sensor and its lateral offset |y| [m], (501, 1001)."""
-    sem = binding()
-    x = sem.X_MIN + (np.arange(sem.COLS) + 0.5) * sem.CELL_SIZE
-    y = sem.Y_MAX - (np.arange(sem.ROWS) + 0.5) * sem.CELL_SIZE
-    xx, yy = np.meshgrid(x, y)
+    xx, yy = cell_centres()
     return np.hypot(xx, yy), np.abs(yy)
 
 
@@ -105,9 +102,7 @@ class Side:
         self.add_profile("observed_vs_range", *binned_mean(rays.ravel().astype(float), ranges.ravel(), RANGE_BINS))
         r = np.hypot(points[:, 0], points[:, 1])
         sem = binding()
-        col = np.floor((points[:, 0] - sem.X_MIN) / sem.CELL_SIZE).astype(np.int64)
-        row = np.floor((sem.Y_MAX - points[:, 1]) / sem.CELL_SIZE).astype(np.int64)
-        inside = (row >= 0) & (row < sem.ROWS) & (col >= 0) & (col < sem.COLS)
+        row, col, inside = cells_of(points[:, 0], points[:, 1])
         per_cell = np.bincount(row[inside] * sem.COLS + col[inside], minlength=sem.CELLS).reshape(sem.ROWS, sem.COLS)
         self.add_profile("points_per_cell_vs_range",
                          *binned_mean(per_cell[occupied].astype(float), ranges[occupied], RANGE_BINS))

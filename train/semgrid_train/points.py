@@ -115,6 +115,13 @@ class PointAugment:
         if not (self.intensity_jitter >= 0.0):
             raise ValueError(f"intensity_jitter {self.intensity_jitter}: expected >= 0")
 
+    @classmethod
+    def of(cls, settings) -> "PointAugment":
+        """The augmentation that ``settings`` names by the same attributes (the command line's
+        arguments, or a run's configuration)."""
+        return cls(rotate=settings.rotate, mirror=settings.mirror, keep_rings=settings.keep_rings,
+                   point_dropout=settings.point_dropout, intensity_jitter=settings.intensity_jitter)
+
     @property
     def active(self) -> bool:
         return bool(self.rotate or self.mirror or self.keep_rings > 1 or self.point_dropout or self.intensity_jitter)
@@ -143,17 +150,30 @@ class PointAugment:
         return points, labels, angle, mirrored
 
 
+def cell_centres() -> tuple[np.ndarray, np.ndarray]:
+    """The x and y [m] of every cell's centre, two ``(501, 1001)`` arrays (the grid conventions:
+    x forward from column 0, y left from row 0)."""
+    sem = binding()
+    x = sem.X_MIN + (np.arange(sem.COLS) + 0.5) * sem.CELL_SIZE
+    y = sem.Y_MAX - (np.arange(sem.ROWS) + 0.5) * sem.CELL_SIZE
+    return np.meshgrid(x, y)
+
+
+def cells_of(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The row and column of the cell holding each position ``(x, y)`` [m], and whether it lies
+    inside the grid (row and column are meaningless where it does not)."""
+    sem = binding()
+    col = np.floor((x - sem.X_MIN) / sem.CELL_SIZE).astype(np.int64)
+    row = np.floor((sem.Y_MAX - y) / sem.CELL_SIZE).astype(np.int64)
+    return row, col, (row >= 0) & (row < sem.ROWS) & (col >= 0) & (col < sem.COLS)
+
+
 def resample_grid(grid: np.ndarray, angle_deg: float, mirrored: bool) -> np.ndarray:
     """A label grid (uint8 ``(501, 1001)``) as seen after the points were mirrored (if
     ``mirrored``) and then turned by ``angle_deg`` about the sensor: each output cell takes the
     label of the input cell under its centre, moved back; cells whose source lies outside the
     grid are unlabeled (255)."""
-    sem = binding()
-    rows, cols = sem.ROWS, sem.COLS
-    cell = sem.CELL_SIZE
-    x = sem.X_MIN + (np.arange(cols) + 0.5) * cell
-    y = sem.Y_MAX - (np.arange(rows) + 0.5) * cell
-    xx, yy = np.meshgrid(x, y)
+    xx, yy = cell_centres()
     a = math.radians(angle_deg)
     c, s = math.cos(a), math.sin(a)
     # Undo the rotation, then the mirror.
@@ -161,10 +181,8 @@ def resample_grid(grid: np.ndarray, angle_deg: float, mirrored: bool) -> np.ndar
     sy = -s * xx + c * yy
     if mirrored:
         sy = -sy
-    col = np.floor((sx - sem.X_MIN) / cell).astype(np.int64)
-    row = np.floor((sem.Y_MAX - sy) / cell).astype(np.int64)
-    inside = (row >= 0) & (row < rows) & (col >= 0) & (col < cols)
-    out = np.full((rows, cols), IGNORE, np.uint8)
+    row, col, inside = cells_of(sx, sy)
+    out = np.full(grid.shape, IGNORE, np.uint8)
     out[inside] = grid[row[inside], col[inside]]
     return out
 

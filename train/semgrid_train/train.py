@@ -103,8 +103,7 @@ class TrainConfig:
     def point_augment(self):
         from .points import PointAugment
 
-        return PointAugment(rotate=self.rotate, mirror=self.mirror, keep_rings=self.keep_rings,
-                            point_dropout=self.point_dropout, intensity_jitter=self.intensity_jitter)
+        return PointAugment.of(self)
 
     @classmethod
     def from_args(cls, args) -> "TrainConfig":
@@ -276,13 +275,24 @@ class Distributed:
             torch.distributed.destroy_process_group()
 
 
+def even_spread(n: int, limit: int | None) -> list[int]:
+    """Indices of ``n`` scans: all of them, or ``limit`` spread evenly over them."""
+    if limit and n > limit:
+        return np.linspace(0, n - 1, limit).round().astype(int).tolist()
+    return list(range(n))
+
+
+def seed_everything(seed: int) -> None:
+    """Seeds Python's, NumPy's and torch's generators (a new run, before anything random)."""
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+
+
 def compute_normalisation(train_samples, channels, limit: int | None, show) -> list[dict]:
     """Per-channel statistics over the training split (every scan, or an even spread of
     ``limit`` of them)."""
-    picks = train_samples
-    if limit and len(picks) > limit:
-        idx = np.linspace(0, len(picks) - 1, limit).round().astype(int)
-        picks = [picks[i] for i in idx]
+    picks = [train_samples[i] for i in even_spread(len(train_samples), limit)]
     ds = GridDataset(picks, channels, spec=None)
     acc = StatsAccumulator(tuple(channels))
     for i in show(range(len(picks)), "normalisation statistics"):
@@ -369,12 +379,8 @@ def point_datasets(cfg: TrainConfig, state, channels, dist, show):
                             points=cfg.point_augment(), grid_augment=cfg.grid_augment, **common)
     train_ds.prepare()
     if state is None:
-        random.seed(cfg.seed)
-        np.random.seed(cfg.seed)
-        torch.manual_seed(cfg.seed)
-        picks = list(range(len(train)))
-        if cfg.stats_scans and len(picks) > cfg.stats_scans:
-            picks = np.linspace(0, len(picks) - 1, cfg.stats_scans).round().astype(int).tolist()
+        seed_everything(cfg.seed)
+        picks = even_spread(len(train), cfg.stats_scans)
         acc = StatsAccumulator(tuple(channels))
         cells = np.zeros(len(CLASS_NAMES), np.float64)
         for i in show(picks, "normalisation statistics and class counts"):
@@ -425,9 +431,7 @@ def start_or_resume(args, out: Path) -> tuple[TrainConfig, dict | None]:
 def describe_training_data(cfg: TrainConfig, manifest: Manifest, train, val, channels, show) -> None:
     """A new run's data-derived settings: the seeds set, the normalisation statistics, the class
     weights, the dataset summary and the tool versions."""
-    random.seed(cfg.seed)
-    np.random.seed(cfg.seed)
-    torch.manual_seed(cfg.seed)
+    seed_everything(cfg.seed)
     cfg.normalisation = compute_normalisation(train, channels, cfg.stats_scans, show)
     w = class_weights(manifest.class_cells(cfg.train_sequences, cfg.gt), cfg.class_weights)
     cfg.class_weight_values = None if w is None else [float(v) for v in w]
