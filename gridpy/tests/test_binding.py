@@ -151,29 +151,37 @@ def test_compute_into_out_allocates_nothing_per_scan():
 
 
 def test_the_gil_is_released_while_computing():
-    """A Python thread counts while the main thread computes exact-mode layers (tens of ms per
-    scan): with the GIL held it could not count at all during a compute."""
+    """The main thread counts in Python while another thread computes exact-mode layers scan
+    after scan (tens of ms each). With the GIL released it counts at about its own pace; were
+    the GIL held during a compute, it could count only in the few ms between computes (about a
+    tenth of its pace)."""
     scan = semgrid.read_scan(shared_scans()[0])
     mapper = semgrid.Mapper("exact")
     mapper.compute(scan)
-    count, stop = [0], threading.Event()
 
-    def counter():
+    def count_for(seconds: float) -> int:
+        n, end = 0, time.perf_counter() + seconds
+        while time.perf_counter() < end:
+            n += 1
+        return n
+
+    alone = count_for(0.5)
+    stop = threading.Event()
+
+    def work():
         while not stop.is_set():
-            count[0] += 1
+            mapper.compute(scan)
 
-    t = threading.Thread(target=counter)
+    t = threading.Thread(target=work)
     t.start()
     try:
-        during = []
-        for _ in range(5):
-            before = count[0]
-            mapper.compute(scan)
-            during.append(count[0] - before)
+        time.sleep(0.05)
+        beside = count_for(0.5)
     finally:
         stop.set()
         t.join()
-    assert min(during) > 1000, during
+    print(f"counted {beside} beside the computes, {alone} alone")
+    assert beside > 0.4 * alone, (alone, beside)
 
 
 def test_polar_table_is_shared_and_built_once():
