@@ -63,8 +63,9 @@ fn simulate(dir: &Path, scans: usize, seed: u64) -> PathBuf {
 #[test]
 fn simulate_writes_a_semantickitti_sequence_deterministically() {
     let t = tempfile::tempdir().unwrap();
-    let a = simulate(&t.path().join("a"), 3, 5);
-    let b = simulate(&t.path().join("b"), 3, 5);
+    // Seed 3: a street with parking lanes and lane markings (not every seed has them).
+    let a = simulate(&t.path().join("a"), 3, 3);
+    let b = simulate(&t.path().join("b"), 3, 3);
     let c = simulate(&t.path().join("c"), 3, 6);
     for f in [
         "velodyne/000002.bin",

@@ -122,23 +122,27 @@ pub fn generate_scan_with_rings(cfg: &SimConfig, k: usize) -> (Vec<u8>, Vec<u8>,
 }
 
 fn scene_for(cfg: &SimConfig) -> Scene {
-    let x_to = cfg.ego_speed * SCAN_PERIOD_S * cfg.scans as f64;
-    Scene::generate(cfg.seed, -MAX_RANGE - 20.0, x_to + MAX_RANGE + 20.0)
+    Scene::generate(cfg.seed, drive_length(cfg), cfg.ego_speed)
+}
+
+/// How far the ego car drives along the main street during the sequence.
+fn drive_length(cfg: &SimConfig) -> f64 {
+    cfg.ego_speed * SCAN_PERIOD_S * cfg.scans as f64
 }
 
 /// Velodyne pose of scan `k` relative to scan 0 (4 x 4).
 pub fn velodyne_pose(cfg: &SimConfig, k: usize) -> Matrix4<f64> {
-    // The lane's lateral offset cancels in the relative pose.
-    let world = |k| {
-        let (p, yaw) = ego_pose(cfg, 0.0, k);
-        let mut m = Rotation3::from_axis_angle(&Vector3::z_axis(), yaw).to_homogeneous();
+    let world = World::generate(cfg.seed, drive_length(cfg));
+    let at = |k| {
+        let (p, rot) = ego_pose(cfg, &world, k);
+        let mut m = rot.to_homogeneous();
         m[(0, 3)] = p[0];
         m[(1, 3)] = p[1];
         m[(2, 3)] = p[2];
         m
     };
-    let w0: Matrix4<f64> = world(0);
-    w0.try_inverse().unwrap_or_else(Matrix4::identity) * world(k)
+    let w0: Matrix4<f64> = at(0);
+    w0.try_inverse().unwrap_or_else(Matrix4::identity) * at(k)
 }
 
 /// `v` as KITTI writes it: `%.12e`, e.g. `-1.198459927713e-02`.

@@ -25,23 +25,28 @@ from .train import PORTABLE_ENV
 
 REPO = Path(__file__).resolve().parents[2]
 
-TRAIN_SEQUENCES = ["00", "01", "02", "03", "04", "05", "06", "07", "09", "10"]
+# The demo's training sequences: 00-40 but 08 (validation).
+DEMO_SEQUENCES = [f"{i:02d}" for i in range(41) if i != 8]
 
 RECIPES = {
-    # The demo model: half-width MobileNetV3-Large, 48 ASPP channels, five layers; 10 streets
-    # (seeds 101-110) for training, seed 201 for validation, seed 301 (unseen) for the eval.
+    # The demo model: half-width MobileNetV3-Large, 48 ASPP channels, five layers; 40 cities
+    # of the city simulator (seeds 1000 + sequence) for training, trained from the raw scans
+    # with point-space augmentation; seed 2008 for validation, seed 3008 (unseen) for the eval.
     "demo": {
         "file": "demo-m3l-ido.onnx",
         # Contract version 2 (the default); demo-m3l-ido-v1.onnx is the same export as version 1.
         "contract": 2,
-        "scans": 24,
-        "train_seeds": {seq: 101 + i for i, seq in enumerate(TRAIN_SEQUENCES)},
-        "val_seed": 201,
-        "test_seed": 301,
+        "scans": 12,
+        "train_seeds": {seq: 1000 + int(seq) for seq in DEMO_SEQUENCES},
+        "val_seed": 2008,
+        "test_seed": 3008,
+        "points": True,
         "train": ["--backbone", "m3l", "--inputs", "ido", "--width", "0.5", "--aspp-channels", "48",
-                  "--crop", "256x512", "--iterations", "6000", "--optimizer", "adamw", "--lr", "2e-3",
-                  "--weight-decay", "1e-4", "--schedule", "cosine", "--val-every", "500",
-                  "--checkpoint-every", "250", "--class-weights", "inv-sqrt", "--workers", "1", "--seed", "1"],
+                  "--crop", "256x512", "--iterations", "3600", "--optimizer", "adamw", "--lr", "2e-3",
+                  "--weight-decay", "1e-4", "--schedule", "cosine", "--val-every", "600",
+                  "--checkpoint-every", "300", "--class-weights", "inv-sqrt", "--workers", "1", "--seed", "1",
+                  "--train-sequences", ",".join(DEMO_SEQUENCES),
+                  "--rotate", "20", "--mirror", "--point-dropout", "0.1", "--intensity-jitter", "0.02"],
     },
     # The test fixture: the smallest m3l (width 0.1, 8 ASPP channels), 30 iterations on 3 scans,
     # one thread (so that it is remade bit for bit on any core count) and portable numerics (so
@@ -84,11 +89,15 @@ def make(name: str, work: Path, models: Path, semgrid: str) -> Path:
         run([semgrid, "simulate", "--out", sim, "--scans", r["scans"], "--seed", seed, "--sequence", int(seq)])
     run([semgrid, "simulate", "--out", sim, "--scans", 1 if name == "fixture" else r["scans"],
          "--seed", r["val_seed"], "--sequence", 8])
-    run([semgrid, "dataset", sim, "-o", ds, "--dense"])
+    points = r.get("points", False)
+    # Training from the raw scans needs the dataset only for the majority-class baseline (its
+    # sparse class counts), so without the dense ground truth.
+    run([semgrid, "dataset", sim, "-o", ds] + ([] if points else ["--dense"]))
     py = [sys.executable, "-m", "semgrid_train"]
     t = time.time()
     portable = PORTABLE_ENV if "--portable-numerics" in r["train"] else None
-    run(py + ["train", "--data", ds, "--out", work / "run"] + r["train"], env=portable)
+    source = ["--points", sim] if points else ["--data", ds]
+    run(py + ["train"] + source + ["--out", work / "run"] + r["train"], env=portable)
     wall = time.time() - t
     models.mkdir(parents=True, exist_ok=True)
     model = models / r["file"]
