@@ -1,14 +1,14 @@
-//! Synthetic SemanticKITTI sequences: a procedural urban street scanned by a simulated
-//! Velodyne HDL-64E on a car driving along it. Deterministic for a given seed.
+//! Synthetic SemanticKITTI sequences: a drive through a procedural city, scanned by a simulated
+//! Velodyne HDL-64E on the ego car. Deterministic for a given seed.
 //!
-//! The scene: a straight street along world +x with road, lane markings, parking lanes,
-//! raised sidewalks, terrain and other-ground patches, buildings with gaps, fences, poles,
-//! traffic signs, trees (trunk + crown), bushes, parked cars, trucks and bicycles, standing
-//! people, and moving cars, cyclists and pedestrians (SemanticKITTI moving labels 252-254,
-//! one instance id per object for the whole sequence). The seed also draws the street's
-//! `Layout`: road width, parking lanes or none, sidewalk and verge widths, building setback,
-//! cross streets, and how dense vegetation, parking and other ground are, so that different
-//! seeds give different streets, not one street with other objects.
+//! The seed draws the street network (a main street, straight or curving, that the ego car
+//! follows, and side streets joining it at any angle: T, crossing, Y and skewed junctions),
+//! each street's cross-section (road, parking lane parallel or angled or none, raised
+//! sidewalks, verge), rolling terrain with embankments, and what stands and moves along the
+//! streets: buildings with irregular fronts, hedges, walls, fences, bushes, poles, signs, trees,
+//! parked and moving vehicles, cyclists, standing, walking and crossing people (SemanticKITTI
+//! moving labels 252-254, one instance id per object for the whole sequence). The sensor model
+//! is in `sensor.rs`; docs/cli.md (Synthetic data) describes both for users.
 
 mod scene;
 mod sensor;

@@ -42,7 +42,7 @@ RECIPES = {
         "test_seed": 3008,
         "points": True,
         "train": ["--backbone", "m3l", "--inputs", "ido", "--width", "0.5", "--aspp-channels", "48",
-                  "--crop", "256x512", "--iterations", "3600", "--optimizer", "adamw", "--lr", "2e-3",
+                  "--crop", "256x512", "--iterations", "4800", "--optimizer", "adamw", "--lr", "2e-3",
                   "--weight-decay", "1e-4", "--schedule", "cosine", "--val-every", "600",
                   "--checkpoint-every", "300", "--class-weights", "inv-sqrt", "--workers", "1", "--seed", "1",
                   "--train-sequences", ",".join(DEMO_SEQUENCES),
