@@ -1113,3 +1113,162 @@ impl Scene {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn street(curvature: f64) -> Street {
+        let mut st = cross_section(&mut ChaCha8Rng::seed_from_u64(3), true);
+        st.origin = [12.0, -4.0];
+        st.heading = 0.7;
+        st.curvature = curvature;
+        st.s_from = -100.0;
+        st.s_to = 100.0;
+        st
+    }
+
+    #[test]
+    fn local_coordinates_invert_positions_on_straight_and_curved_streets() {
+        for k in [0.0, 1.0 / 90.0, -1.0 / 250.0] {
+            let st = street(k);
+            for (s, l) in [(0.0, 0.0), (35.0, 4.5), (-80.0, -12.0), (99.0, 30.0)] {
+                let (p, _) = st.at(s, l);
+                let (s2, l2) = st.local(p[0], p[1]);
+                assert!(
+                    (s - s2).abs() < 1e-9 && (l - l2).abs() < 1e-9,
+                    "k {k}: ({s}, {l}) -> ({s2}, {l2})"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn a_curved_centre_line_is_an_arc_of_its_radius() {
+        // From the definition: the centre of curvature lies 1/k to the left of the start, every
+        // centre-line point 1/|k| from it, and the heading turns by k s.
+        let k = 1.0 / 120.0;
+        let st = street(k);
+        let c = [12.0 - 0.7f64.sin() * 120.0, -4.0 + 0.7f64.cos() * 120.0];
+        for s in [-60.0, 0.0, 25.0, 90.0] {
+            let (p, h) = st.at(s, 0.0);
+            assert!(((p[0] - c[0]).hypot(p[1] - c[1]) - 120.0).abs() < 1e-9);
+            assert!((h - (0.7 + k * s)).abs() < 1e-12);
+            // The heading is the direction of travel: a small step ahead moves along it.
+            let (q, _) = st.at(s + 1e-4, 0.0);
+            let dir = (q[1] - p[1]).atan2(q[0] - p[0]);
+            assert!((dir - h).abs() < 1e-3, "{dir} vs {h}");
+        }
+        // A point 3 m to the left of the centre line is 3 m closer to the centre (left turn).
+        let (p, _) = st.at(10.0, 3.0);
+        assert!(((p[0] - c[0]).hypot(p[1] - c[1]) - 117.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn seeds_draw_curving_streets_and_junctions_of_every_kind_and_angle() {
+        let (mut curved, mut skewed, mut right_angled) = (0, 0, 0);
+        let (mut left, mut right, mut both) = (0, 0, 0);
+        for seed in 0..60 {
+            let w = World::generate(seed, 20.0);
+            curved += usize::from(w.main().curvature != 0.0);
+            for (j, side) in w.junctions.iter().zip(&w.streets[1..]) {
+                let (_, h) = w.main().at(*j, 0.0);
+                let angle = (side.heading - h).rem_euclid(PI);
+                let off_square = (angle - FRAC_PI_2).abs();
+                skewed += usize::from(off_square > 0.6);
+                right_angled += usize::from(off_square < 0.2);
+                match (side.s_from < 0.0, side.s_to > 0.0) {
+                    (false, true) => left += 1,
+                    (true, false) => right += 1,
+                    (true, true) => both += 1,
+                    (false, false) => panic!("seed {seed}: an empty side street"),
+                }
+            }
+        }
+        assert!(
+            (15..45).contains(&curved),
+            "{curved} of 60 main streets curve"
+        );
+        assert!(
+            skewed > 10 && right_angled > 4,
+            "skewed {skewed}, near-square {right_angled}"
+        );
+        assert!(
+            left > 5 && right > 5 && both > 5,
+            "T left {left}, T right {right}, crossings {both}"
+        );
+    }
+
+    #[test]
+    fn the_ground_follows_the_cross_section_and_the_terrain() {
+        let w = World::generate(5, 20.0);
+        let m = *w.main();
+        for s in [0.0, 10.0, 20.0] {
+            // Away from junctions, as the drive's first metres are in seed 5.
+            if w.junctions.iter().any(|j| (j - s).abs() < 30.0) {
+                continue;
+            }
+            let at = |l: f64| {
+                let (p, _) = m.at(s, l);
+                (w.ground_at(p[0], p[1]), w.base_height(p[0], p[1]))
+            };
+            let (g, base) = at(-m.road_half_width / 2.0);
+            assert_eq!(g.label, label::ROAD);
+            assert_eq!(g.height, base);
+            let (g, base) = at(m.kerb() + m.sidewalk_width / 2.0);
+            assert_eq!(g.label, label::SIDEWALK);
+            assert!((g.height - base - m.kerb_height).abs() < 1e-12);
+            if m.parking_width > 0.0 {
+                assert_eq!(
+                    at(-(m.road_half_width + m.parking_width / 2.0)).0.label,
+                    label::PARKING
+                );
+            }
+            let (g, _) = at(m.front() + 20.0);
+            assert!([label::TERRAIN, label::OTHER_GROUND].contains(&g.label));
+        }
+    }
+
+    #[test]
+    fn a_turned_box_is_hit_where_its_face_is() {
+        // A 4 x 2 m box turned by 45 degrees at the origin, seen along -x from x = 10 at
+        // z = 1. A point (x, 0) is (x, -x) / sqrt(2) in the box's frame, inside while
+        // x / sqrt(2) <= 1: the ray enters at x = sqrt(2), through the long face y = -1 of the
+        // box's frame, whose normal is (1, -1) / sqrt(2) in the world.
+        let o = Object {
+            shape: Shape::Box {
+                half: [2.0, 1.0],
+                z0: 0.0,
+                z1: 2.0,
+            },
+            motion: Motion::Fixed {
+                c: [0.0, 0.0, 0.0],
+                yaw: PI / 4.0,
+            },
+            label: label::CAR,
+            instance: 1,
+            intensity: 0.3,
+        };
+        let pose = Pose {
+            c: [0.0; 3],
+            yaw: PI / 4.0,
+        };
+        let h = 0.5f64.sqrt();
+        let (s, n) = o.hit(&pose, &[10.0, 0.0, 1.0], &[-1.0, 0.0, 0.0]).unwrap();
+        assert!((s - (10.0 - 2f64.sqrt())).abs() < 1e-9, "{s}");
+        assert!(
+            (n[0] - h).abs() < 1e-9 && (n[1] + h).abs() < 1e-9 && n[2] == 0.0,
+            "{n:?}"
+        );
+        // Along -y from y = 10: (0, y) is (y, y) / sqrt(2), through the face y = +1 at
+        // y = sqrt(2), normal (-1, 1) / sqrt(2).
+        let (s, n) = o.hit(&pose, &[0.0, 10.0, 1.0], &[0.0, -1.0, 0.0]).unwrap();
+        assert!((s - (10.0 - 2f64.sqrt())).abs() < 1e-9, "{s}");
+        assert!((n[0] + h).abs() < 1e-9 && (n[1] - h).abs() < 1e-9, "{n:?}");
+        // From above, straight down onto the top face.
+        let (s, n) = o.hit(&pose, &[0.5, 0.2, 5.0], &[0.0, 0.0, -1.0]).unwrap();
+        assert!((s - 3.0).abs() < 1e-9 && n == [0.0, 0.0, 1.0], "{s} {n:?}");
+        // Above it: no hit.
+        assert!(o.hit(&pose, &[10.0, 0.0, 2.5], &[-1.0, 0.0, 0.0]).is_none());
+    }
+}

@@ -271,3 +271,52 @@ pub(super) fn gaussian(rng: &mut ChaCha8Rng) -> f64 {
     let u2: f64 = rng.random();
     (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_ego_roof_shadows_the_lowest_beams_only() {
+        let cfg = SimConfig::default();
+        let (_, _, rings) = generate_scan_with_rings(&cfg, 0);
+        let mut per_ring = [0usize; BEAMS];
+        for &r in &rings {
+            per_ring[r as usize] += 1;
+        }
+        let typical = per_ring[40];
+        assert!(
+            per_ring[63] * 20 < typical,
+            "lowest ring: {} points",
+            per_ring[63]
+        );
+        assert!(
+            per_ring[60] < typical * 3 / 4 && per_ring[60] > typical / 10,
+            "{per_ring:?}"
+        );
+        assert!(per_ring[45] > typical * 9 / 10, "{per_ring:?}");
+    }
+
+    #[test]
+    fn poses_tilt_with_the_ground_and_stay_rotations() {
+        // Among a few seeds, some drive over slopes: their poses pitch or roll.
+        let mut tilted = 0;
+        for seed in 1..8 {
+            let cfg = SimConfig {
+                scans: 30,
+                seed,
+                ..Default::default()
+            };
+            let m = velodyne_pose(&cfg, 29);
+            let r = m.fixed_view::<3, 3>(0, 0).into_owned();
+            assert!((r.transpose() * r - nalgebra::Matrix3::identity()).norm() < 1e-9);
+            assert!((r.determinant() - 1.0).abs() < 1e-9);
+            // The z axis of scan 29 in scan 0's frame: off vertical where the slope changed.
+            tilted += usize::from(r[(2, 2)] < (0.2f64.to_radians()).cos());
+            // The car moved about 8 m/s * 2.9 s along the street.
+            let d = m.fixed_view::<3, 1>(0, 3).norm();
+            assert!((d - 23.2).abs() < 1.0, "seed {seed}: moved {d} m");
+        }
+        assert!(tilted >= 2, "{tilted} of 7 seeds tilt");
+    }
+}
