@@ -86,7 +86,7 @@ impl DemoArgs {
         #[cfg(feature = "infer")]
         {
             println!(
-                "predicted semantic grids (models/demo-m3l-ido.onnx, trained on other simulated streets): {}",
+                "predicted semantic grids (models/demo-m3l-ido.onnx, trained on other simulated cities): {}",
                 predicted.predictions.display()
             );
             if let Some(first) = predicted.pngs.first() {

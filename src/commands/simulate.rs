@@ -8,9 +8,12 @@ use std::path::PathBuf;
 
 /// Write a synthetic SemanticKITTI sequence: OUT/sequences/NN/{velodyne,labels,poses.txt,calib.txt,times.txt}.
 ///
-/// The seed draws the street (road width, parking lanes, sidewalks, verge, cross streets,
-/// density of trees, parking and other ground) and everything on it: simulate several
-/// seeds as several sequences for a training set, and a seed not among them to test on.
+/// The seed draws a city: the main street the car drives along (straight or curving), side
+/// streets joining it at any angle, every street's road, parking, sidewalks and verge, the
+/// terrain, and everything along the streets (buildings, vegetation, poles, parked and moving
+/// vehicles, people). The sensor is an HDL-64E model with ray drop, mixed points and the ego
+/// roof's shadow (docs/cli.md, Synthetic data). Simulate several seeds as several sequences for
+/// a training set, and a seed not among them to test on.
 #[derive(Args)]
 pub struct SimulateArgs {
     /// Output root (a SemanticKITTI dataset root).

@@ -86,10 +86,14 @@ def write_onnx(model, channels: int, path: Path, meta: dict, opset: int) -> None
     onnx.save(m, str(path))
 
 
-def compare(model, session, contract, x: np.ndarray, layers: np.ndarray | None = None) -> tuple[float, float]:
+def compare(model, session, contract, x: np.ndarray, layers: np.ndarray | None = None,
+            excuse_ties: bool = False) -> tuple[float, float]:
     """Max abs difference of the logits of PyTorch and onnxruntime on the normalised input ``x``,
     and the share of cells whose class (a version 2 file's ``classes`` output on the raw
-    ``layers``; the argmax of the logits for version 1) equals PyTorch's argmax."""
+    ``layers``; the argmax of the logits for version 1) equals PyTorch's argmax. With
+    ``excuse_ties``, a cell also counts where PyTorch's two best logits are no further apart
+    than twice that max difference (a near tie the float32 rounding of either runtime may
+    flip), provided the class is the argmax of the file's own logits there."""
     with torch.no_grad():
         ref = model(torch.from_numpy(x)).numpy()
     if contract.version == "2":
@@ -99,7 +103,13 @@ def compare(model, session, contract, x: np.ndarray, layers: np.ndarray | None =
         classes = got.argmax(axis=1)
     if got.shape != (x.shape[0], NUM_CLASSES, ROWS, COLS):
         raise SystemExit(f"error: onnxruntime returned logits of shape {got.shape} for input {x.shape}")
-    return float(np.abs(ref - got).max()), float((classes == ref.argmax(axis=1)).mean())
+    err = float(np.abs(ref - got).max())
+    same = classes == ref.argmax(axis=1)
+    if excuse_ties:
+        best2 = np.sort(ref, axis=1)[:, -2:]
+        tie = best2[:, 1] - best2[:, 0] <= 2 * err
+        same |= tie & (classes == got.argmax(axis=1))
+    return err, float(same.mean())
 
 
 def real_input(state: dict, check_data: str | None, channels, spec) -> tuple[np.ndarray, np.ndarray, str] | None:
@@ -176,7 +186,8 @@ def export(args) -> None:
 def check_export(args, state, model, session, channels, out: Path) -> None:
     """Compares the exported file's session with PyTorch on random and real input; exits (so the
     file is not written) when it fails: logits beyond ``--tolerance`` or a class other than
-    PyTorch's argmax (version 2 carries its own argmax, so every cell), or for ``--half`` fewer
+    PyTorch's argmax (version 2 carries its own argmax, so every cell but near ties, see
+    :func:`compare`), or for ``--half`` fewer
     than :data:`HALF_AGREEMENT` of the cells."""
     from .normalise import normalise
     from .upgrade import random_layers
@@ -189,9 +200,10 @@ def check_export(args, state, model, session, channels, out: Path) -> None:
         checks[f"real ({real[2]})"] = (real[0], real[1])
     worst, ok = 0.0, True
     for what, (x, layers) in checks.items():
-        err, same = compare(model, session, contract, x, layers)
+        err, same = compare(model, session, contract, x, layers, excuse_ties=not args.half)
+        ties = "" if args.half else " (near ties within twice that error excused)"
         print(f"{what} input: max abs logit error {err:.3e}, classes equal PyTorch's argmax in "
-              f"{same * 100:.4f} % of cells")
+              f"{same * 100:.4f} % of cells{ties}")
         worst = max(worst, err)
         if args.half:
             ok &= same >= HALF_AGREEMENT

@@ -101,7 +101,10 @@ def make(name: str, work: Path, models: Path, semgrid: str) -> Path:
     wall = time.time() - t
     models.mkdir(parents=True, exist_ok=True)
     model = models / r["file"]
-    run(py + ["export", work / "run" / "checkpoint.pt", "-o", model, "--contract", r["contract"]])
+    # A --points run has no dataset of its own for the export's check on a real scan: the one
+    # made above.
+    check = ["--check-data", ds] if points else []
+    run(py + ["export", work / "run" / "checkpoint.pt", "-o", model, "--contract", r["contract"]] + check)
     print(f"{name}: trained in {wall / 60:.1f} min, wrote {model}", file=sys.stderr)
     if r["test_seed"] is not None:
         evaluate(r, work, model, semgrid)
