@@ -92,8 +92,11 @@ def compare(model, session, contract, x: np.ndarray, layers: np.ndarray | None =
     and the share of cells whose class (a version 2 file's ``classes`` output on the raw
     ``layers``; the argmax of the logits for version 1) equals PyTorch's argmax. With
     ``excuse_ties``, a cell also counts where PyTorch's two best logits are no further apart
-    than twice that max difference (a near tie the float32 rounding of either runtime may
-    flip), provided the class is the argmax of the file's own logits there."""
+    than twice that max difference, provided the class is the argmax of the file's own logits
+    there. A class can only differ from PyTorch's where the margin is that small (each of the
+    two logits moved by at most the max difference), so this share is 1 exactly when the
+    file's classes are the argmax of its own logits: what is left to check beside the logits'
+    tolerance, for a version 2 file whose argmax is in the graph."""
     with torch.no_grad():
         ref = model(torch.from_numpy(x)).numpy()
     if contract.version == "2":

@@ -123,3 +123,36 @@ def test_a_file_breaking_the_contract_is_refused(exported, tmp_path):
     r = subprocess.run([sys.executable, "-m", "semgrid_train", "predict", str(bad), str(tmp_path), "-o",
                         str(tmp_path / "p")], capture_output=True, text=True, cwd=REPO / "train")
     assert r.returncode == 1 and "semgrid.normalisation is missing" in r.stderr
+
+
+def test_the_export_check_excuses_near_ties_only_where_the_classes_follow_the_logits():
+    from types import SimpleNamespace
+
+    from semgrid_train.contract import COLS, NUM_CLASSES, ROWS
+    from semgrid_train.export import compare
+
+    ref = np.zeros((1, NUM_CLASSES, ROWS, COLS), np.float32)
+    ref[0, 3] = 1.0
+    ref[0, 5, 0, 0] = 1.0 - 1e-5  # a near tie in cell (0, 0)
+
+    class Model(torch.nn.Module):
+        def forward(self, x):
+            return torch.from_numpy(ref.copy())
+
+    def session(got, classes):
+        return SimpleNamespace(run=lambda names, feeds: [classes, got])
+
+    got = ref.copy()
+    got[0, 5, 0, 0] = 1.0 + 1e-5  # rounding flips the tie: class 5 there
+    own = got.argmax(axis=1).astype(np.uint8)
+    v2 = SimpleNamespace(version="2")
+    x = np.zeros((1, 5, ROWS, COLS), np.float32)
+    err, strict = compare(Model(), session(got, own), v2, x, x)
+    assert err == pytest.approx(2e-5, rel=1e-2) and strict < 1.0
+    assert compare(Model(), session(got, own), v2, x, x, excuse_ties=True)[1] == 1.0
+    # A class that is neither PyTorch's nor the argmax of the file's own logits is not excused.
+    wrong = own.copy()
+    wrong[0, 0, 0] = 3  # the tie cell: PyTorch's class (so it counts), not the file's argmax
+    wrong[0, 7, 7] = 9  # a clear cell
+    share = compare(Model(), session(got, wrong), v2, x, x, excuse_ties=True)[1]
+    assert share == pytest.approx(1.0 - 1.0 / (ROWS * COLS))
