@@ -10,19 +10,23 @@
 //! moving labels 252-254, one instance id per object for the whole sequence). The sensor model
 //! is in `sensor.rs`; docs/cli.md (Synthetic data) describes both for users.
 
+mod objects;
 mod scene;
 mod sensor;
+mod world;
 
 use crate::io::write_atomic;
 use crate::progress::Progress;
 use anyhow::{Context, Result};
 use nalgebra::{Matrix4, Rotation3, Vector3};
+use objects::*;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use scene::*;
 use sensor::*;
 use std::path::{Path, PathBuf};
+use world::*;
 
 /// Settings of a simulated sequence.
 #[derive(Clone, Copy, Debug)]
