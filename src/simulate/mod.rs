@@ -136,9 +136,13 @@ fn drive_length(cfg: &SimConfig) -> f64 {
 
 /// Velodyne pose of scan `k` relative to scan 0 (4 x 4).
 pub fn velodyne_pose(cfg: &SimConfig, k: usize) -> Matrix4<f64> {
-    let world = World::generate(cfg.seed, drive_length(cfg));
+    relative_pose(cfg, &World::generate(cfg.seed, drive_length(cfg)), k)
+}
+
+/// [`velodyne_pose`] in the street network `world` of `cfg`.
+fn relative_pose(cfg: &SimConfig, world: &World, k: usize) -> Matrix4<f64> {
     let at = |k| {
-        let (p, rot) = ego_pose(cfg, &world, k);
+        let (p, rot) = ego_pose(cfg, world, k);
         let mut m = rot.to_homogeneous();
         m[(0, 3)] = p[0];
         m[(1, 3)] = p[1];
@@ -218,7 +222,7 @@ pub fn simulate(out: &Path, cfg: &SimConfig, progress: &dyn Progress) -> Result<
     let mut times = String::new();
     for k in 0..cfg.scans {
         // SemanticKITTI stores left-camera poses: P = Tr * V * Tr^-1.
-        let p = tr * velodyne_pose(cfg, k) * tr_inv;
+        let p = tr * relative_pose(cfg, &scene.world, k) * tr_inv;
         poses.push_str(&fmt_row(&p));
         poses.push('\n');
         times.push_str(&sci(k as f64 * SCAN_PERIOD_S, 6));

@@ -108,12 +108,6 @@ impl SceneBuilder {
         })
     }
 
-    /// The arc lengths of street `i` to furnish.
-    fn extent(&self, i: usize) -> (f64, f64) {
-        let st = &self.world.streets[i];
-        (st.s_from, st.s_to)
-    }
-
     /// A building across each end of the main street.
     fn street_ends(&mut self) {
         let main = self.world.streets[0];
@@ -137,7 +131,7 @@ impl SceneBuilder {
     /// now and then a second row behind.
     fn buildings(&mut self, i: usize, side: f64) {
         let st = self.world.streets[i];
-        let (from, to) = self.extent(i);
+        let (from, to) = (st.s_from, st.s_to);
         let mut s = from;
         while s < to {
             let len = self.rng.random_range(8.0..32.0);
@@ -263,7 +257,7 @@ impl SceneBuilder {
     /// Poles near the kerb, half of them with a traffic sign, and now and then a signpost.
     fn poles(&mut self, i: usize, side: f64) {
         let st = self.world.streets[i];
-        let (from, to) = self.extent(i);
+        let (from, to) = (st.s_from, st.s_to);
         let mut s = from + self.rng.random_range(0.0..10.0);
         while s < to {
             let h = self.rng.random_range(3.0..8.0);
@@ -290,7 +284,7 @@ impl SceneBuilder {
     /// Street trees on the sidewalk, or in the verge where it is wide.
     fn street_trees(&mut self, i: usize, side: f64) {
         let st = self.world.streets[i];
-        let (from, to) = self.extent(i);
+        let (from, to) = (st.s_from, st.s_to);
         if self.rng.random_bool(0.2) {
             return;
         }
@@ -314,7 +308,7 @@ impl SceneBuilder {
         if st.verge_width < 0.8 {
             return;
         }
-        let (from, to) = self.extent(i);
+        let (from, to) = (st.s_from, st.s_to);
         let spacing = self.rng.random_range(4.0..20.0);
         let mut s = from + self.rng.random_range(0.0..spacing);
         while s < to {
@@ -364,7 +358,7 @@ impl SceneBuilder {
         if st.parking_width == 0.0 {
             return;
         }
-        let (from, to) = self.extent(i);
+        let (from, to) = (st.s_from, st.s_to);
         let gap_mean = self.rng.random_range(0.5..7.0);
         let mut s = from + self.rng.random_range(0.0..5.0);
         while s < to {
@@ -410,7 +404,7 @@ impl SceneBuilder {
     /// People on the sidewalk: some standing, some walking along it.
     fn people(&mut self, i: usize, side: f64) {
         let st = self.world.streets[i];
-        let (from, to) = self.extent(i);
+        let (from, to) = (st.s_from, st.s_to);
         let (l_in, l_out) = (st.kerb() + 0.5, st.sidewalk_outer() - 0.3);
         let mut s = from + self.rng.random_range(0.0..6.0);
         while s < to {
@@ -448,7 +442,7 @@ impl SceneBuilder {
     /// Cyclists by the road's right edge.
     fn cyclists(&mut self, i: usize, side: f64) {
         let st = self.world.streets[i];
-        let (from, to) = self.extent(i);
+        let (from, to) = (st.s_from, st.s_to);
         let mut s = from + self.rng.random_range(0.0..20.0);
         while s < to {
             let v = -side * self.rng.random_range(3.5..6.5);
@@ -473,7 +467,7 @@ impl SceneBuilder {
     /// speed, ahead of or behind it; on a side street only away from the junction.
     fn traffic(&mut self, i: usize, side: f64) {
         let st = self.world.streets[i];
-        let (from, to) = self.extent(i);
+        let (from, to) = (st.s_from, st.s_to);
         let l = side * st.road_half_width / 2.0;
         let ego_lane = i == 0 && side < 0.0;
         let mut s = from + self.rng.random_range(0.0..15.0);

@@ -209,18 +209,16 @@ impl World {
     /// offset, and how many streets have their road, parking or sidewalk here (more than one at
     /// a junction).
     fn zone_at(&self, x: f64, y: f64) -> (usize, Zone, f64, f64, usize) {
-        let mut best = (0, Zone::Beyond, 0.0, f64::INFINITY, 0);
+        let (mut best, mut shared) = ((0, Zone::Beyond, 0.0, f64::INFINITY), 0);
         for (i, st) in self.streets.iter().enumerate() {
             if let Some((z, s, l)) = st.place(x, y) {
-                if z <= Zone::Sidewalk {
-                    best.4 += 1;
-                }
+                shared += usize::from(z <= Zone::Sidewalk);
                 if z < best.1 || (z == best.1 && l.abs() < best.3.abs()) {
-                    best = (i, z, s, l, best.4);
+                    best = (i, z, s, l);
                 }
             }
         }
-        best
+        (best.0, best.1, best.2, best.3, shared)
     }
 
     /// Whether `(x, y)` is on the road, parking, sidewalk or verge of a street other than
