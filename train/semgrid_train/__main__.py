@@ -71,10 +71,12 @@ def parser() -> argparse.ArgumentParser:
                         "labels/*.label); the loader's workers compute the layers and the sparse ground truth "
                         "with the Python binding (bash gridpy/build.sh), with the point augmentation below")
     point_options(t)
-    t.add_argument("--backbone", choices=BACKBONES, required=True,
-                   help="m3l: MobileNetV3-Large (torchvision); x41 / x65: Xception-41 / -65 (timm)")
-    t.add_argument("--inputs", choices=("i", "id", "ido"), required=True,
-                   help="i: intensity; id: + min/max detected height; ido: + observability, min observed height")
+    t.add_argument("--backbone", choices=BACKBONES,
+                   help="m3l: MobileNetV3-Large (torchvision); x41 / x65: Xception-41 / -65 (timm). Needed for a "
+                        "new run; with --resume the run's own is kept")
+    t.add_argument("--inputs", choices=("i", "id", "ido"),
+                   help="i: intensity; id: + min/max detected height; ido: + observability, min observed height. "
+                        "Needed for a new run; with --resume the run's own is kept")
     t.add_argument("--out", required=True, help="run directory")
     t.add_argument("--gt", choices=("sparse", "dense"), default="sparse",
                    help="ground truth to train on (default sparse, as the paper; dense needs a --dense dataset)")
@@ -117,7 +119,10 @@ def parser() -> argparse.ArgumentParser:
     t.add_argument("--checkpoint-every", type=int, default=500)
     t.add_argument("--stats-scans", type=int, default=500,
                    help="scans (evenly spread over the training split) for the normalisation statistics")
-    t.add_argument("--resume", action="store_true", help="continue RUN/checkpoint.pt")
+    t.add_argument("--resume", action="store_true",
+                   help="continue RUN/checkpoint.pt with the configuration stored in it; of the options above "
+                        "only --iterations (the new total) is read, so `train --out RUN --resume --iterations N` "
+                        "is enough")
 
     e = sub.add_parser("export", help="export a checkpoint as a contract ONNX file", description=(
         "Export a checkpoint as an ONNX file of the model contract, version 2 (the graph takes the five raw "

@@ -108,6 +108,9 @@ class TrainConfig:
     @classmethod
     def from_args(cls, args) -> "TrainConfig":
         """The configuration of a new run from ``train``'s command line."""
+        if args.backbone is None or args.inputs is None:
+            raise SystemExit("a new run needs --backbone and --inputs (a run continued with --resume keeps "
+                             "its own)")
         batch = args.batch_size or DEFAULT_BATCH[args.backbone]
         if batch < 2:
             raise SystemExit("--batch-size must be at least 2 per process: the ASPP's image-pooling branch "

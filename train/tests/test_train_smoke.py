@@ -53,6 +53,16 @@ def test_loss_decreases_and_resume_continues(tiny_dataset, tmp_path):
     assert len(cfg["normalisation"]) == 5 and cfg["normalisation"][3]["transform"] == "log1p"
 
 
+def test_resume_needs_only_the_run_and_a_new_total(tiny_dataset, tmp_path):
+    out = tmp_path / "run"
+    run(args(tiny_dataset, out, "--iterations", "2", "--val-every", "100"))
+    run(parser().parse_args(["train", "--out", str(out), "--resume", "--iterations", "4"]))
+    state = load_checkpoint(out / "checkpoint.pt")
+    assert state["iteration"] == 4 and state["config"]["backbone"] == "m3l" and state["config"]["width"] == 0.25
+    with pytest.raises(SystemExit, match="--backbone and --inputs"):
+        run(parser().parse_args(["train", "--data", str(tiny_dataset), "--out", str(tmp_path / "new")]))
+
+
 def test_refuses_a_batch_of_one(tiny_dataset, tmp_path):
     with pytest.raises(SystemExit, match="at least 2"):
         run(args(tiny_dataset, tmp_path / "run", "--iterations", "1", "--batch-size", "1"))
