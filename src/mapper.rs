@@ -20,7 +20,7 @@ pub struct Rayon;
 impl gridcore::Parallel for Rayon {
     fn run_tasks<T: gridcore::Task>(&self, tasks: &mut [T]) {
         use rayon::prelude::*;
-        tasks.par_iter_mut().for_each(|t| t.run());
+        tasks.par_iter_mut().for_each(|t| run_task(t));
     }
 }
 
@@ -56,11 +56,12 @@ impl Mapper {
 
     /// Computes the layers of one scan. An error (which this type's own storage and table
     /// never cause) leaves no stale layers behind being taken for this scan's: it is returned.
+    ///
+    /// Polar mode runs gridcore's AVX2 copy where the CPU has AVX2, FMA and BMI1/2 (the same
+    /// bits; `GRIDCORE_NO_AVX2=1` in the environment keeps the baseline code).
     pub fn compute(&mut self, points: &StridedPoints<'_>) -> Result<ScanStats> {
         let mode = self.mode();
-        self.inner
-            .compute(points)
-            .with_context(|| format!("{} mapper", mode.name()))
+        fastest_compute(&mut self.inner, points).with_context(|| format!("{} mapper", mode.name()))
     }
 
     /// Computes the layers of one scan split into `parts` parts (1 to 16) run on rayon's pool:
@@ -91,4 +92,28 @@ impl Mapper {
     pub fn footprint(&self) -> Footprint {
         self.inner.footprint()
     }
+}
+
+/// [`OwnedMapper::compute`], or its AVX2 copy where [`gridcore::isa::avx2_available`].
+fn fastest_compute(
+    mapper: &mut OwnedMapper,
+    points: &StridedPoints<'_>,
+) -> Result<ScanStats, gridcore::Error> {
+    #[cfg(target_arch = "x86_64")]
+    if gridcore::isa::avx2_available() {
+        // SAFETY: the CPU has every target feature of the copy (detected at run time).
+        return unsafe { mapper.compute_avx2(points) };
+    }
+    mapper.compute(points)
+}
+
+/// `task.run()`, or its AVX2 copy ([`gridcore::Task::avx2`]) where
+/// [`gridcore::isa::avx2_available`].
+fn run_task<T: gridcore::Task>(task: &mut T) {
+    #[cfg(target_arch = "x86_64")]
+    if let Some(run) = task.avx2().filter(|_| gridcore::isa::avx2_available()) {
+        // SAFETY: the CPU has every target feature of the copy (detected at run time).
+        return unsafe { run(task) };
+    }
+    task.run()
 }

@@ -211,6 +211,7 @@ fn rust_files(dir: &Path, out: &mut Vec<PathBuf>) {
 fn gridcore_modules_import_each_other_in_one_direction() {
     // The documented order: a module may use only modules before it.
     let order = [
+        "isa",
         "error",
         "geometry",
         "points",

@@ -221,3 +221,99 @@ fn rayon_parts_equal_the_single_threaded_call_on_a_simulated_scan() {
         }
     }
 }
+
+/// gridcore's AVX2 copy of the polar mode (what semgrid's mapper and the C ABI run on a CPU
+/// with AVX2) gives the baseline code's five layers bit for bit, scan after scan in one mapper
+/// each (so the reset of the previous scan's cells is compared too): on simulated scans, the
+/// shared real scans, and a scan of awkward points (non-finite, outside the grid, at the
+/// origin, -0.0 intensities, on cell borders).
+#[cfg(target_arch = "x86_64")]
+#[test]
+fn the_avx2_copy_gives_the_baseline_bits() {
+    let cpu_has = [
+        std::is_x86_feature_detected!("avx2"),
+        std::is_x86_feature_detected!("fma"),
+        std::is_x86_feature_detected!("bmi1"),
+        std::is_x86_feature_detected!("bmi2"),
+        std::is_x86_feature_detected!("lzcnt"),
+        std::is_x86_feature_detected!("popcnt"),
+    ];
+    if cpu_has.contains(&false) {
+        // CI's machines have AVX2: there the copy must be checked.
+        assert!(
+            std::env::var("CI").as_deref() != Ok("true"),
+            "CI=true on a CPU without {}: the AVX2 copy is unchecked",
+            gridcore::isa::AVX2_FEATURES
+        );
+        use std::io::Write;
+        let _ = writeln!(
+            std::io::stderr(),
+            "NOTICE: this CPU lacks one of {}; gridcore's AVX2 copy is not checked",
+            gridcore::isa::AVX2_FEATURES
+        );
+        return;
+    }
+    let cfg = semgrid::simulate::SimConfig {
+        scans: 4,
+        seed: 9,
+        ..Default::default()
+    };
+    let mut scans: Vec<(String, Vec<u8>)> = (0..4)
+        .map(|k| {
+            let bytes = semgrid::simulate::generate_scan(&cfg, k).0;
+            (format!("simulated scan {k}"), bytes)
+        })
+        .collect();
+    let mut awkward = Vec::new();
+    let (x0, y0) = (-50.05f32, 25.05f32);
+    for (x, y, z, i) in [
+        (f32::NAN, 1.0, 0.0, 0.5),
+        (1.0, f32::INFINITY, 0.0, 0.5),
+        (2.0, 1.0, f32::NEG_INFINITY, 0.5),
+        (0.0, 0.0, 0.0, 0.3),
+        (0.0, 0.0, -1.5, 0.3),
+        (3.0, 2.0, -1.0, -0.0),
+        (3.0, 2.0, -1.2, -0.0),
+        (x0, y0, -1.0, 0.1),
+        (-x0, -y0, -1.0, 0.2),
+        (200.0, -3.0, 2.0, 1.0),
+        (1e30, 1e30, 1e30, 1.0),
+        (0.05, -0.05, 10.0, f32::NAN),
+        (-12.34, 7.25, -1.73, 0.0),
+    ] {
+        for v in [x, y, z, i] {
+            awkward.extend_from_slice(&v.to_ne_bytes());
+        }
+    }
+    scans.push(("awkward points".into(), awkward));
+    let mut real = shared_kitti_scans().unwrap_or_else(|| {
+        shared_missing("kitti-velodyne-unlabelled-6frames");
+        Vec::new()
+    });
+    match shared_rellis_scan() {
+        Some(p) => real.push(p),
+        None => shared_missing("rellis3d-00000-000104"),
+    }
+    for p in real {
+        let bytes = semgrid::io::read_scan_bytes(&p).unwrap();
+        scans.push((p.display().to_string(), bytes));
+    }
+    scans.push(("simulated scan 0 again".into(), scans[0].1.clone()));
+    let owned = || gridcore::OwnedMapper::with_lut(MapperConfig::default(), lut()).unwrap();
+    let (mut base, mut avx2) = (owned(), owned());
+    for (name, bytes) in &scans {
+        let points = StridedPoints::from_kitti_bytes(bytes).unwrap();
+        let want = base.compute(&points).unwrap();
+        // SAFETY: the CPU has every target feature of the copy (checked above).
+        let got = unsafe { avx2.compute_avx2(&points) }.unwrap();
+        assert_eq!(got, want, "{name}: statistics");
+        let (a, b) = (base.layers(), avx2.layers());
+        let differ = a
+            .as_slice()
+            .iter()
+            .zip(b.as_slice())
+            .filter(|(x, y)| x.to_bits() != y.to_bits())
+            .count();
+        assert_eq!(differ, 0, "{name}: {differ} values differ");
+    }
+}

@@ -49,6 +49,9 @@
 #[cfg(feature = "alloc")]
 extern crate alloc;
 
+// First: its macro is used by the modules after it.
+#[macro_use]
+pub mod isa;
 #[cfg(feature = "alloc")]
 mod boxed;
 mod confusion;

@@ -9,6 +9,43 @@ use crate::polar::{PolarGrid, PolarLut};
 use crate::sparse::Sparse;
 use crate::Error;
 
+/// [`GridMapper::compute_polar`] and its AVX2 copy: the steps of a polar scan, each copy
+/// calling the sparse layers, the ray ends and the remap of its own instruction set.
+macro_rules! polar_steps {
+    ($(#[$m:meta])* $v:vis fn $name:ident($compute:ident, $add_scan:ident, $remap:ident)) => {
+        $(#[$m])*
+        $v fn $name<E, B>(
+            &mut self,
+            points: &StridedPoints<'_>,
+            lut: &PolarLut<E>,
+            grid: &mut PolarGrid<B>,
+        ) -> Result<ScanStats, Error>
+        where
+            E: AsRef<[u32]>,
+            B: AsRef<[f32]> + AsMut<[f32]>,
+        {
+            if lut.config() != grid.config() {
+                return Err(Error::LutMismatch);
+            }
+            lut.check_storage()?;
+            grid.check_storage()?;
+            let height_offset = self.config.height_offset_m + 0.0;
+            let Scan {
+                sparse: mut sp,
+                obs,
+                minh,
+                ..
+            } = self.scan()?;
+            let stats = sp.$compute(points);
+            let touched = sp.touched();
+            grid.$add_scan(points, height_offset);
+            grid.$remap(lut, obs, minh);
+            self.touched = touched;
+            Ok(stats)
+        }
+    };
+}
+
 /// How the dense layers (observability, min observed height) are computed.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Mode {
@@ -163,37 +200,24 @@ where
         Ok(stats)
     }
 
+    polar_steps! {
     /// Computes all five layers of `points`, the dense ones with the polar method. `grid` is the
     /// mapper's polar state and `lut` the shared table; both must have the same configuration
     /// ([`Error::LutMismatch`] otherwise).
-    pub fn compute_polar<E, B>(
-        &mut self,
-        points: &StridedPoints<'_>,
-        lut: &PolarLut<E>,
-        grid: &mut PolarGrid<B>,
-    ) -> Result<ScanStats, Error>
-    where
-        E: AsRef<[u32]>,
-        B: AsRef<[f32]> + AsMut<[f32]>,
-    {
-        if lut.config() != grid.config() {
-            return Err(Error::LutMismatch);
-        }
-        lut.check_storage()?;
-        grid.check_storage()?;
-        let height_offset = self.config.height_offset_m + 0.0;
-        let Scan {
-            sparse: mut sp,
-            obs,
-            minh,
-            ..
-        } = self.scan()?;
-        let stats = sp.compute(points);
-        let touched = sp.touched();
-        grid.add_scan(points, height_offset);
-        grid.remap(lut, obs, minh);
-        self.touched = touched;
-        Ok(stats)
+    pub fn compute_polar(compute, add_scan, remap)
+    }
+
+    polar_steps! {
+    /// [`GridMapper::compute_polar`] compiled for AVX2 (see [`crate::isa`]): the same bits.
+    ///
+    /// # Safety
+    ///
+    /// The CPU must have every feature of [`AVX2_FEATURES`](crate::isa::AVX2_FEATURES), as
+    /// [`avx2_available`](crate::isa::avx2_available) (`std`) finds out; called from code
+    /// compiled without them, it takes `unsafe`.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+    pub fn compute_polar_avx2(compute_avx2, add_scan_avx2, remap_avx2)
     }
 
     /// Computes the layers of `points` in `mode`; `polar` is needed for [`Mode::Polar`]

@@ -116,6 +116,36 @@ impl OwnedMapper {
         }
     }
 
+    /// [`OwnedMapper::compute`] with the polar mode compiled for AVX2
+    /// ([`GridMapper::compute_polar_avx2`], the same bits; exact mode as in `compute`).
+    ///
+    /// # Safety
+    ///
+    /// The CPU must have every feature of [`AVX2_FEATURES`](crate::isa::AVX2_FEATURES), as
+    /// [`avx2_available`](crate::isa::avx2_available) finds out; called from code compiled
+    /// without them, it takes `unsafe`:
+    ///
+    /// ```
+    /// # use gridcore::{Mode, MapperConfig, OwnedMapper, StridedPoints};
+    /// # let mut mapper = OwnedMapper::new(Mode::Polar, MapperConfig::default()).unwrap();
+    /// # let points = StridedPoints::from_kitti_bytes(&[]).unwrap();
+    /// let stats = if gridcore::isa::avx2_available() {
+    ///     // SAFETY: the CPU has the copy's target features.
+    ///     unsafe { mapper.compute_avx2(&points) }
+    /// } else {
+    ///     mapper.compute(&points)
+    /// };
+    /// # assert_eq!(stats.unwrap().points, 0);
+    /// ```
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+    pub fn compute_avx2(&mut self, points: &StridedPoints<'_>) -> Result<ScanStats, Error> {
+        match &mut self.polar {
+            Some((lut, grid)) => self.mapper.compute_polar_avx2(points, lut, grid),
+            None => self.mapper.compute_exact(points),
+        }
+    }
+
     /// Computes the layers of one scan split into `parts` parts (1 to
     /// [`MAX_PARTS`](crate::MAX_PARTS)) that `parallel` runs: the same bits as
     /// [`OwnedMapper::compute`]. Exact mode grows its part storage on the first call with more

@@ -34,6 +34,8 @@ use crate::points::StridedPoints;
 use crate::polar::{
     add_scan, remap_cells, Parts, PolarConfig, PolarGrid, PolarLut, Tables, GROUP_CELLS,
 };
+#[cfg(target_arch = "x86_64")]
+use crate::polar::{add_scan_avx2, remap_cells_avx2};
 use crate::sparse::Sparse;
 use crate::{Error, Mode};
 use core::ops::Range;
@@ -55,6 +57,17 @@ pub const MAX_PARTS: usize = 16;
 pub trait Task: Send {
     /// Does the work.
     fn run(&mut self);
+
+    /// [`Task::run`] compiled for AVX2 ([`crate::isa`]), where the task has such a copy (the
+    /// polar mode's do; the same bits): a [`Parallel`] on x86-64 may call it instead of `run`
+    /// where [`avx2_available`](crate::isa::avx2_available) is true, with `unsafe`
+    /// (`unsafe { f(task) }`: the CPU must have the features). None by default.
+    fn avx2(&self) -> Option<unsafe fn(&mut Self)>
+    where
+        Self: Sized,
+    {
+        None
+    }
 }
 
 /// Runs the tasks of one phase: every task once, in any order, on any threads, and returns
@@ -206,6 +219,42 @@ impl<E: AsRef<[u32]> + Sync> Task for ScanTask<'_, E> {
                 }
             }
             ScanTask::Done => {}
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    fn avx2(&self) -> Option<unsafe fn(&mut Self)> {
+        Some(Self::run_avx2)
+    }
+}
+
+impl<E: AsRef<[u32]> + Sync> ScanTask<'_, E> {
+    /// [`Task::run`] with the polar mode's steps compiled for AVX2 ([`crate::isa`]; exact
+    /// mode's rays as in `run`).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+    fn run_avx2(&mut self) {
+        match self {
+            ScanTask::Sparse {
+                sparse,
+                points,
+                stats,
+            } => *stats = sparse.compute_avx2(points),
+            ScanTask::PolarRays {
+                points,
+                bins,
+                tables,
+                height_offset,
+                lut,
+                obs,
+                minh,
+            } => {
+                add_scan_avx2(bins, tables, points, *height_offset);
+                if !obs.is_empty() {
+                    remap_cells_avx2(lut, bins, 0, obs, minh);
+                }
+            }
+            _ => self.run(),
         }
     }
 }
@@ -364,6 +413,29 @@ impl<E: AsRef<[u32]> + Sync> Task for RemapTask<'_, E> {
                 minh,
             } => remap_cells(lut, values, *first_group, obs, minh),
             RemapTask::Done => {}
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    fn avx2(&self) -> Option<unsafe fn(&mut Self)> {
+        Some(Self::run_avx2)
+    }
+}
+
+impl<E: AsRef<[u32]> + Sync> RemapTask<'_, E> {
+    /// [`Task::run`] compiled for AVX2 ([`crate::isa`]).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+    fn run_avx2(&mut self) {
+        if let RemapTask::Remap {
+            lut,
+            values,
+            first_group,
+            obs,
+            minh,
+        } = self
+        {
+            remap_cells_avx2(lut, values, *first_group, obs, minh);
         }
     }
 }

@@ -41,7 +41,18 @@ impl<'a> Sparse<'a> {
         stats
     }
 
+    /// [`Sparse::compute`] compiled for AVX2 ([`crate::isa`]).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+    pub(crate) fn compute_avx2(&mut self, points: &StridedPoints<'_>) -> ScanStats {
+        self.reset();
+        let stats = self.bin_avx2(points);
+        self.divide();
+        stats
+    }
+
     /// Empties the cells the previous scan touched.
+    #[inline(always)]
     fn reset(&mut self) {
         // The planes as fixed-size arrays, as in `bin`: one check of a cell for all of them.
         let [int_plane, min_plane, max_plane, ..] = self.planes.as_chunks_mut::<CELLS>().0 else {
@@ -61,9 +72,10 @@ impl<'a> Sparse<'a> {
         self.n_touched = 0;
     }
 
+    with_avx2_copy! {
     /// Bins every finite point: by [`PointChunk`]s, in two passes, every point's cell and
     /// height, then the additions.
-    fn bin(&mut self, points: &StridedPoints<'_>) -> ScanStats {
+    fn bin | bin_avx2(&mut self, points: &StridedPoints<'_>) -> ScanStats {
         let mut stats = ScanStats {
             points: points.len(),
             ..ScanStats::default()
@@ -135,8 +147,10 @@ impl<'a> Sparse<'a> {
         self.n_touched = n_touched;
         stats
     }
+    }
 
     /// Divides the intensity sums by the counts (once, after [`Sparse::bin`]).
+    #[inline(always)]
     fn divide(&mut self) {
         // Every touched cell, without a branch on its count (which cells hold one point is
         // data, not predictable): a division by 1 gives the sum's own bits. A touched cell has

@@ -40,7 +40,7 @@ pub unsafe extern "C" fn gridcore_mapper_compute(
         };
         let mut guard = lock(&object);
         let m = &mut *guard;
-        let stats = m.mapper.compute(&pts);
+        let stats = fastest_compute(&mut m.mapper, &pts);
         // SAFETY: the caller's promise on out_stats.
         unsafe { record(m, stats, out_stats) }
     })
@@ -237,4 +237,18 @@ pub unsafe extern "C" fn gridcore_mapper_stats(
         unsafe { *out_stats = last };
         gridcore_status::Ok
     })
+}
+
+/// `OwnedMapper::compute`, or its AVX2 copy (the same bits) where the CPU has AVX2, FMA and
+/// BMI1/2 and `GRIDCORE_NO_AVX2` is not set (`gridcore::isa::avx2_available`).
+fn fastest_compute(
+    mapper: &mut gridcore::OwnedMapper,
+    points: &gridcore::StridedPoints<'_>,
+) -> Result<gridcore::ScanStats, gridcore::Error> {
+    #[cfg(target_arch = "x86_64")]
+    if gridcore::isa::avx2_available() {
+        // SAFETY: the CPU has every target feature of the copy (detected at run time).
+        return unsafe { mapper.compute_avx2(points) };
+    }
+    mapper.compute(points)
 }

@@ -16,7 +16,7 @@ impl gridcore::Parallel for ScopedThreads {
         let work = || loop {
             let next = lock(&queue).next();
             match next {
-                Some(t) => t.run(),
+                Some(t) => run_task(t),
                 None => break,
             }
         };
@@ -27,4 +27,15 @@ impl gridcore::Parallel for ScopedThreads {
             work();
         });
     }
+}
+
+/// `task.run()`, or its AVX2 copy (`gridcore::Task::avx2`, the same bits) where
+/// `gridcore::isa::avx2_available`.
+fn run_task<T: gridcore::Task>(task: &mut T) {
+    #[cfg(target_arch = "x86_64")]
+    if let Some(run) = task.avx2().filter(|_| gridcore::isa::avx2_available()) {
+        // SAFETY: the CPU has every target feature of the copy (detected at run time).
+        return unsafe { run(task) };
+    }
+    task.run()
 }

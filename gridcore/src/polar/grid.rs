@@ -148,6 +148,14 @@ impl<B: AsRef<[f32]> + AsMut<[f32]>> PolarGrid<B> {
         add_scan(bins, &tables, points, height_offset);
     }
 
+    /// [`PolarGrid::add_scan`] compiled for AVX2 ([`crate::isa`]).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+    pub(crate) fn add_scan_avx2(&mut self, points: &StridedPoints<'_>, height_offset: f32) {
+        let Parts { bins, tables } = self.parts();
+        add_scan_avx2(bins, &tables, points, height_offset);
+    }
+
     /// Writes the remapped observability and min observed height planes. The plane keeps its
     /// bin values until the next scan's [`PolarGrid::add_scan`].
     pub(crate) fn remap<E: AsRef<[u32]>>(
@@ -157,6 +165,18 @@ impl<B: AsRef<[f32]> + AsMut<[f32]>> PolarGrid<B> {
         min_observed: &mut [f32],
     ) {
         remap_cells(lut, self.parts().bins, 0, observability, min_observed);
+    }
+
+    /// [`PolarGrid::remap`] compiled for AVX2 ([`crate::isa`]).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+    pub(crate) fn remap_avx2<E: AsRef<[u32]>>(
+        &mut self,
+        lut: &PolarLut<E>,
+        observability: &mut [f32],
+        min_observed: &mut [f32],
+    ) {
+        remap_cells_avx2(lut, self.parts().bins, 0, observability, min_observed);
     }
 }
 
@@ -192,8 +212,23 @@ pub(crate) fn add_scan(
     suffix_pass(bins, tables, height_offset);
 }
 
+/// [`add_scan`] compiled for AVX2 ([`crate::isa`]).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+pub(crate) fn add_scan_avx2(
+    bins: &mut [f32],
+    tables: &Tables<'_>,
+    points: &StridedPoints<'_>,
+    height_offset: f32,
+) {
+    clear_bins(bins);
+    add_rays_to_avx2(bins, tables, points);
+    suffix_pass(bins, tables, height_offset);
+}
+
 /// The suffix pass (see [`add_scan`]) over every sector of the bin plane `bins`: its first half
 /// holds the counts (then the weights), its second the slopes (then the heights).
+#[inline(always)]
 fn suffix_pass(bins: &mut [f32], tables: &Tables<'_>, height_offset: f32) {
     let cfg = tables.config;
     let dr = cfg.range_bin_m;
@@ -250,6 +285,7 @@ fn suffix_pass(bins: &mut [f32], tables: &Tables<'_>, height_offset: f32) {
 
 /// The two halves of a bin plane: per bin a count (a weight after the suffix pass), then per
 /// bin a slope (a height).
+#[inline(always)]
 fn halves(plane: &mut [f32]) -> (&mut [f32], &mut [f32]) {
     let n = plane.len() / 2;
     let (first, second) = plane.split_at_mut(n);
@@ -257,17 +293,19 @@ fn halves(plane: &mut [f32]) -> (&mut [f32], &mut [f32]) {
 }
 
 /// Empties a bin plane: no ray, no slope (+inf, see [`Parts`]).
+#[inline(always)]
 fn clear_bins(plane: &mut [f32]) {
     let (counts, slopes) = halves(plane);
     counts.fill(0.0);
     slopes.fill(f32::INFINITY);
 }
 
+with_avx2_copy! {
 /// Adds the rays of the finite points of `points` to the ray ends of `bins`, a plane with the
 /// sectors of `tables`.
 ///
 /// By [`PointChunk`]s, in two passes: every point's bin and slope, then the additions.
-fn add_rays_to(bins: &mut [f32], tables: &Tables<'_>, points: &StridedPoints<'_>) {
+fn add_rays_to | add_rays_to_avx2(bins: &mut [f32], tables: &Tables<'_>, points: &StridedPoints<'_>) {
     let cfg = tables.config;
     let mut index = [0u32; CHUNK];
     let mut slope = [0.0f32; CHUNK];
@@ -309,4 +347,5 @@ fn add_rays_to(bins: &mut [f32], tables: &Tables<'_>, points: &StridedPoints<'_>
             }
         }
     });
+}
 }

@@ -37,6 +37,8 @@ use table::*;
 // For `mapper` and `parallel`.
 pub(crate) use grid::{add_scan, Parts, Tables};
 pub(crate) use remap::remap_cells;
+#[cfg(target_arch = "x86_64")]
+pub(crate) use {grid::add_scan_avx2, remap::remap_cells_avx2};
 
 /// Azimuth bins per sector of the bin plane (see [`PolarConfig::bins`]).
 pub(crate) const SECTOR: usize = 16;

@@ -22,10 +22,11 @@ pub(super) fn round_rays(acc: f32) -> f32 {
     }
 }
 
+with_avx2_copy! {
 /// Remaps the cells from group `first_group` on (cell `first_group * GROUP_CELLS`, for
 /// `observability.len()` cells) from the bin values `values` (after [`add_scan`]) through
 /// `lut` into the two planes' parts.
-pub(crate) fn remap_cells<E: AsRef<[u32]>>(
+pub(crate) fn remap_cells | remap_cells_avx2<E: AsRef<[u32]>>(
     lut: &PolarLut<E>,
     values: &[f32],
     first_group: usize,
@@ -61,6 +62,7 @@ pub(crate) fn remap_cells<E: AsRef<[u32]>>(
         group.remap(weights, heights, obs, minh);
     }
 }
+}
 
 /// One group of the lookup table: its blocks' offsets (one more, the end), every cell's place
 /// in the order of its blocks' lanes, and the table's slots.
@@ -78,6 +80,7 @@ impl Group<'_> {
     /// turn the lanes into vector gathers where it judges them faster (for Zen 2, AVX2, it does
     /// not and keeps scalar loads). The blocks' results go to the planes in the cells' order
     /// last, so that they are rounded 8 at a time.
+    #[inline(always)]
     fn remap(&self, weights: &[f32], heights: &[f32], obs: &mut [f32], minh: &mut [f32]) {
         // Clamping a bin to the plane keeps the gathers free of bounds checks; only a table of
         // another configuration (refused before) could hold a bin past the plane.
