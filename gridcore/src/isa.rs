@@ -6,7 +6,7 @@
 //! ends, the suffix pass and the remap) run about 40 % fewer instructions with AVX2, FMA and
 //! BMI1/2, as `-C target-cpu=native` builds them. On x86-64 each of them therefore exists twice:
 //! as written, and as a `_avx2` copy with `#[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]`
-//! ([`with_avx2_copy!`]), up to [`OwnedMapper::compute_avx2`](crate::OwnedMapper::compute_avx2)
+//! (`with_avx2_copy!`, below), up to [`OwnedMapper::compute_avx2`](crate::OwnedMapper::compute_avx2)
 //! and [`GridMapper::compute_polar_avx2`](crate::GridMapper::compute_polar_avx2). Calling one
 //! of those from code compiled without the features is `unsafe` (the CPU must have them), and
 //! gridcore has no `unsafe` code: the std-side callers (the `semgrid` crate's mapper and the
