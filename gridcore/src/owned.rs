@@ -129,6 +129,7 @@ impl OwnedMapper {
     /// # use gridcore::{Mode, MapperConfig, OwnedMapper, StridedPoints};
     /// # let mut mapper = OwnedMapper::new(Mode::Polar, MapperConfig::default()).unwrap();
     /// # let points = StridedPoints::from_kitti_bytes(&[]).unwrap();
+    /// # #[cfg(target_arch = "x86_64")] {
     /// let stats = if gridcore::isa::avx2_available() {
     ///     // SAFETY: the CPU has the copy's target features.
     ///     unsafe { mapper.compute_avx2(&points) }
@@ -136,6 +137,7 @@ impl OwnedMapper {
     ///     mapper.compute(&points)
     /// };
     /// # assert_eq!(stats.unwrap().points, 0);
+    /// # }
     /// ```
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]

@@ -61,7 +61,9 @@ pub trait Task: Send {
     /// [`Task::run`] compiled for AVX2 ([`crate::isa`]), where the task has such a copy (the
     /// polar mode's do; the same bits): a [`Parallel`] on x86-64 may call it instead of `run`
     /// where [`avx2_available`](crate::isa::avx2_available) is true, with `unsafe`
-    /// (`unsafe { f(task) }`: the CPU must have the features). None by default.
+    /// (`unsafe { f(task) }`: the CPU must have the features). None by default. An
+    /// implementation returns only a function whose one safety requirement is that the CPU
+    /// has [`AVX2_FEATURES`](crate::isa::AVX2_FEATURES), and that does what `run` does.
     fn avx2(&self) -> Option<unsafe fn(&mut Self)>
     where
         Self: Sized,
