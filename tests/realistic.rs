@@ -222,8 +222,8 @@ fn rayon_parts_equal_the_single_threaded_call_on_a_simulated_scan() {
     }
 }
 
-/// gridcore's AVX2 copy of the polar mode (what semgrid's mapper and the C ABI run on a CPU
-/// with AVX2) gives the baseline code's five layers bit for bit, scan after scan in one mapper
+/// gridcore's AVX2 copy of both modes (what semgrid's mapper and the C ABI run on a CPU with
+/// AVX2) gives the baseline code's five layers bit for bit, scan after scan in one mapper
 /// each (so the reset of the previous scan's cells is compared too): on simulated scans, the
 /// shared real scans, and a scan of awkward points (non-finite, outside the grid, at the
 /// origin, -0.0 intensities, on cell borders).
@@ -299,21 +299,26 @@ fn the_avx2_copy_gives_the_baseline_bits() {
         scans.push((p.display().to_string(), bytes));
     }
     scans.push(("simulated scan 0 again".into(), scans[0].1.clone()));
-    let owned = || gridcore::OwnedMapper::with_lut(MapperConfig::default(), lut()).unwrap();
-    let (mut base, mut avx2) = (owned(), owned());
-    for (name, bytes) in &scans {
-        let points = StridedPoints::from_kitti_bytes(bytes).unwrap();
-        let want = base.compute(&points).unwrap();
-        // SAFETY: the CPU has every target feature of the copy (checked above).
-        let got = unsafe { avx2.compute_avx2(&points) }.unwrap();
-        assert_eq!(got, want, "{name}: statistics");
-        let (a, b) = (base.layers(), avx2.layers());
-        let differ = a
-            .as_slice()
-            .iter()
-            .zip(b.as_slice())
-            .filter(|(x, y)| x.to_bits() != y.to_bits())
-            .count();
-        assert_eq!(differ, 0, "{name}: {differ} values differ");
+    for mode in [Mode::Polar, Mode::Exact] {
+        let owned = || match mode {
+            Mode::Polar => gridcore::OwnedMapper::with_lut(MapperConfig::default(), lut()),
+            Mode::Exact => gridcore::OwnedMapper::new(Mode::Exact, MapperConfig::default()),
+        };
+        let (mut base, mut avx2) = (owned().unwrap(), owned().unwrap());
+        for (name, bytes) in &scans {
+            let points = StridedPoints::from_kitti_bytes(bytes).unwrap();
+            let want = base.compute(&points).unwrap();
+            // SAFETY: the CPU has every target feature of the copy (checked above).
+            let got = unsafe { avx2.compute_avx2(&points) }.unwrap();
+            assert_eq!(got, want, "{mode:?}, {name}: statistics");
+            let (a, b) = (base.layers(), avx2.layers());
+            let differ = a
+                .as_slice()
+                .iter()
+                .zip(b.as_slice())
+                .filter(|(x, y)| x.to_bits() != y.to_bits())
+                .count();
+            assert_eq!(differ, 0, "{mode:?}, {name}: {differ} values differ");
+        }
     }
 }

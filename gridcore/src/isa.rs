@@ -1,18 +1,20 @@
-//! A second copy of the polar mode's hot loops, compiled for AVX2, for callers to choose at
-//! run time.
+//! A second copy of the hot loops of both modes, compiled for AVX2, for callers to choose at run
+//! time.
 //!
-//! A build for the x86-64 baseline (what `cargo build --release` and distribution packages
-//! make) compiles every loop for SSE2 only. The polar mode's loops (the sparse layers, the ray
-//! ends, the suffix pass and the remap) run about 40 % fewer instructions with AVX2, FMA and
-//! BMI1/2, as `-C target-cpu=native` builds them. On x86-64 each of them therefore exists twice:
-//! as written, and as a `_avx2` copy with `#[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]`
-//! (`with_avx2_copy!`, below), up to [`OwnedMapper::compute_avx2`](crate::OwnedMapper::compute_avx2)
-//! and [`GridMapper::compute_polar_avx2`](crate::GridMapper::compute_polar_avx2). Calling one
-//! of those from code compiled without the features is `unsafe` (the CPU must have them), and
-//! gridcore has no `unsafe` code: the std-side callers (the `semgrid` crate's mapper and the
-//! C ABI) check [`avx2_available`] and make the call. Both copies compute the same bits: no
-//! fused multiply-add is formed from a separate multiplication and addition (Rust does not
-//! contract floating-point operations), and nothing else depends on the instruction set.
+//! A build for the x86-64 baseline (what `cargo build --release` and distribution packages make)
+//! compiles every loop for SSE2 only. The polar mode's loops (the sparse layers, the ray ends, the
+//! suffix pass and the remap) run about 40 % fewer instructions with AVX2, FMA and BMI1/2, as `-C
+//! target-cpu=native` builds them; exact mode's (the azimuth sort and the ray walk) fewer too. On
+//! x86-64 each of them therefore exists twice: as written, and as a `_avx2` copy with
+//! `#[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]` (`with_avx2_copy!`, below), up
+//! to [`OwnedMapper::compute_avx2`](crate::OwnedMapper::compute_avx2),
+//! [`GridMapper::compute_polar_avx2`](crate::GridMapper::compute_polar_avx2) and
+//! [`GridMapper::compute_exact_avx2`](crate::GridMapper::compute_exact_avx2). Calling one of those
+//! from code compiled without the features is `unsafe` (the CPU must have them), and gridcore has
+//! no `unsafe` code: the std-side callers (the `semgrid` crate's mapper and the C ABI) check
+//! [`avx2_available`] and make the call. Both copies compute the same bits: no fused multiply-add
+//! is formed from a separate multiplication and addition (Rust does not contract floating-point
+//! operations), and nothing else depends on the instruction set.
 
 /// The target features of the `_avx2` copies, as `#[target_feature(enable = ..)]` takes them.
 pub const AVX2_FEATURES: &str = "avx2,fma,bmi1,bmi2,lzcnt,popcnt";

@@ -2,12 +2,37 @@
 //! it was given once, allocating nothing.
 
 use crate::exact::exact_rays;
+#[cfg(target_arch = "x86_64")]
+use crate::exact::exact_rays_avx2;
 use crate::geometry::CELLS;
 use crate::layers::{GridLayers, Layer, ScanStats, LAYERS_LEN};
 use crate::points::StridedPoints;
 use crate::polar::{PolarGrid, PolarLut};
 use crate::sparse::Sparse;
 use crate::Error;
+
+/// [`GridMapper::compute_exact`] and its AVX2 copy: the rays, then the sparse layers, each copy
+/// calling those of its own instruction set.
+macro_rules! exact_steps {
+    ($(#[$m:meta])* $v:vis fn $name:ident($exact_rays:ident, $compute:ident)) => {
+        $(#[$m])*
+        $v fn $name(&mut self, points: &StridedPoints<'_>) -> Result<ScanStats, Error> {
+            let Scan {
+                sparse: mut sp,
+                obs,
+                minh,
+                offset,
+            } = self.scan()?;
+            // The rays first (they ran slower after the sparse layers: `docs/performance-log.md`,
+            // "Exact mode's rays first"). They sort the points by azimuth in the sparse layers'
+            // per-cell counts, which are free until then.
+            sp.with_ray_space(|space| $exact_rays(points, obs, minh, offset, space));
+            let stats = sp.$compute(points);
+            self.touched = sp.touched();
+            Ok(stats)
+        }
+    };
+}
 
 /// [`GridMapper::compute_polar`] and its AVX2 copy: the steps of a polar scan, each copy
 /// calling the sparse layers, the ray ends and the remap of its own instruction set.
@@ -182,22 +207,23 @@ where
         })
     }
 
+    exact_steps! {
     /// Computes all five layers of `points` with exact ray casting. Fails only with
     /// [`Error::BufferTooShort`] when the storage has shrunk since [`GridMapper::new`].
-    pub fn compute_exact(&mut self, points: &StridedPoints<'_>) -> Result<ScanStats, Error> {
-        let Scan {
-            sparse: mut sp,
-            obs,
-            minh,
-            offset,
-        } = self.scan()?;
-        // The rays first (they ran slower after the sparse layers: `docs/performance-log.md`,
-        // "Exact mode's rays first"). They sort the points by azimuth in the sparse layers'
-        // per-cell counts, which are free until then.
-        sp.with_ray_space(|space| exact_rays(points, obs, minh, offset, space));
-        let stats = sp.compute(points);
-        self.touched = sp.touched();
-        Ok(stats)
+    pub fn compute_exact(exact_rays, compute)
+    }
+
+    exact_steps! {
+    /// [`GridMapper::compute_exact`] compiled for AVX2 (see [`crate::isa`]): the same bits.
+    ///
+    /// # Safety
+    ///
+    /// The CPU must have every feature of [`AVX2_FEATURES`](crate::isa::AVX2_FEATURES), as
+    /// [`avx2_available`](crate::isa::avx2_available) (`std`) finds out; called from code
+    /// compiled without them, it takes `unsafe`.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+    pub fn compute_exact_avx2(exact_rays_avx2, compute_avx2)
     }
 
     polar_steps! {

@@ -116,8 +116,8 @@ impl OwnedMapper {
         }
     }
 
-    /// [`OwnedMapper::compute`] with the polar mode compiled for AVX2
-    /// ([`GridMapper::compute_polar_avx2`], the same bits; exact mode as in `compute`).
+    /// [`OwnedMapper::compute`] compiled for AVX2 ([`GridMapper::compute_polar_avx2`] and
+    /// [`GridMapper::compute_exact_avx2`], the same bits).
     ///
     /// # Safety
     ///
@@ -144,7 +144,7 @@ impl OwnedMapper {
     pub fn compute_avx2(&mut self, points: &StridedPoints<'_>) -> Result<ScanStats, Error> {
         match &mut self.polar {
             Some((lut, grid)) => self.mapper.compute_polar_avx2(points, lut, grid),
-            None => self.mapper.compute_exact(points),
+            None => self.mapper.compute_exact_avx2(points),
         }
     }
 

@@ -26,6 +26,8 @@
 //! height offset is taken as `offset + 0.0`, so that no height is `-0.0` and the minimum of
 //! `+0.0` and `-0.0` cannot depend on order either.
 
+#[cfg(target_arch = "x86_64")]
+use crate::exact::exact_rays_in_passes_avx2;
 use crate::exact::{exact_rays_in_passes, POINTS_PER_PASS};
 use crate::geometry::CELLS;
 use crate::layers::ScanStats;
@@ -59,7 +61,8 @@ pub trait Task: Send {
     fn run(&mut self);
 
     /// [`Task::run`] compiled for AVX2 ([`crate::isa`]), where the task has such a copy (the
-    /// polar mode's do; the same bits): a [`Parallel`] on x86-64 may call it instead of `run`
+    /// rays and sparse layers of both modes and the polar remap do, the exact merge not; the
+    /// same bits): a [`Parallel`] on x86-64 may call it instead of `run`
     /// where [`avx2_available`](crate::isa::avx2_available) is true, with `unsafe`
     /// (`unsafe { f(task) }`: the CPU must have the features). None by default. An
     /// implementation returns only a function whose one safety requirement is that the CPU
@@ -186,26 +189,7 @@ impl<E: AsRef<[u32]> + Sync> Task for ScanTask<'_, E> {
                 obs,
                 minh,
                 offset,
-            } => {
-                let points = *points;
-                let chunks = points.len().div_ceil(RUN_CHUNK);
-                let runs = runs.clone();
-                let views = (0..chunks)
-                    .filter(move |c| runs.contains(&(c % RUNS)))
-                    .map(|c| points.range(c * RUN_CHUNK, (c + 1) * RUN_CHUNK));
-                let offset = *offset;
-                match space {
-                    RaySpace::Sparse(sparse, stats) => {
-                        sparse.with_ray_space(|s| {
-                            exact_rays_in_passes(views, obs, minh, offset, POINTS_PER_PASS, s)
-                        });
-                        *stats = sparse.compute(&points);
-                    }
-                    RaySpace::Plane(plane) => {
-                        exact_rays_in_passes(views, obs, minh, offset, POINTS_PER_PASS, plane);
-                    }
-                }
-            }
+            } => exact_part(*points, runs.clone(), space, obs, minh, *offset),
             ScanTask::PolarRays {
                 points,
                 bins,
@@ -231,8 +215,7 @@ impl<E: AsRef<[u32]> + Sync> Task for ScanTask<'_, E> {
 }
 
 impl<E: AsRef<[u32]> + Sync> ScanTask<'_, E> {
-    /// [`Task::run`] with the polar mode's steps compiled for AVX2 ([`crate::isa`]; exact
-    /// mode's rays as in `run`).
+    /// [`Task::run`] compiled for AVX2 ([`crate::isa`]).
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
     fn run_avx2(&mut self) {
@@ -256,9 +239,62 @@ impl<E: AsRef<[u32]> + Sync> ScanTask<'_, E> {
                     remap_cells_avx2(lut, bins, 0, obs, minh);
                 }
             }
-            _ => self.run(),
+            ScanTask::ExactRays {
+                points,
+                runs,
+                space,
+                obs,
+                minh,
+                offset,
+            } => exact_part_avx2(*points, runs.clone(), space, obs, minh, *offset),
+            ScanTask::Done => {}
         }
     }
+}
+
+/// The work of an exact-mode part ([`ScanTask::ExactRays`]) and its AVX2 copy, each calling
+/// the rays and the sparse layers of its own instruction set.
+macro_rules! exact_part {
+    ($(#[$m:meta])* fn $name:ident($passes:ident, $compute:ident)) => {
+        $(#[$m])*
+        fn $name(
+            points: StridedPoints<'_>,
+            runs: Range<usize>,
+            space: &mut RaySpace<'_>,
+            obs: &mut [f32],
+            minh: &mut [f32],
+            offset: f64,
+        ) {
+            let chunks = points.len().div_ceil(RUN_CHUNK);
+            let views = (0..chunks)
+                .filter(move |c| runs.contains(&(c % RUNS)))
+                .map(|c| points.range(c * RUN_CHUNK, (c + 1) * RUN_CHUNK));
+            match space {
+                RaySpace::Sparse(sparse, stats) => {
+                    sparse.with_ray_space(|s| {
+                        $passes(views, obs, minh, offset, POINTS_PER_PASS, s)
+                    });
+                    *stats = sparse.$compute(&points);
+                }
+                RaySpace::Plane(plane) => {
+                    $passes(views, obs, minh, offset, POINTS_PER_PASS, plane);
+                }
+            }
+        }
+    };
+}
+
+exact_part! {
+    /// The rays of the chunks of `points` in `runs` into `obs` and `minh`, and with
+    /// [`RaySpace::Sparse`] the sparse layers of all points.
+    fn exact_part(exact_rays_in_passes, compute)
+}
+
+exact_part! {
+    /// [`exact_part()`] compiled for AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+    fn exact_part_avx2(exact_rays_in_passes_avx2, compute_avx2)
 }
 
 /// Where an exact-mode part sorts its points by azimuth (see [`order`](crate::exact::order)).

@@ -26,107 +26,129 @@ fn saturated(count: u32) -> u32 {
 /// that no count wraps (2^31 + 2^24 < 2^32).
 pub(crate) const POINTS_PER_PASS: usize = 1 << 31;
 
-/// The rays of the finite points of `points` into the exact dense planes `obs` and `minh`,
-/// whatever they held: as [`GridMapper::compute_exact`](crate::GridMapper::compute_exact) computes them. `space` takes the
-/// points sorted by azimuth; returns how many of its leading values were written.
-pub(crate) fn exact_rays(
-    points: &StridedPoints<'_>,
-    obs: &mut [f32],
-    minh: &mut [f32],
-    offset: f64,
-    space: &mut [u32; CELLS],
-) -> usize {
-    exact_rays_in_passes(
-        core::iter::once(*points),
-        obs,
-        minh,
-        offset,
-        POINTS_PER_PASS,
-        space,
-    )
-}
+/// [`exact_rays`] and [`exact_rays_in_passes`], and their AVX2 copies (see [`crate::isa`]):
+/// each copy sorts with [`order::by_azimuth`] and casts with [`cast`] of its own instruction
+/// set (the same bits).
+macro_rules! exact_passes {
+    ($(#[$m:meta])* fn $rays:ident, $passes:ident($by_azimuth:ident, $cast:ident)) => {
+        /// The rays of the finite points of `points` into the exact dense planes `obs` and `minh`,
+        /// whatever they held: as [`GridMapper::compute_exact`](crate::GridMapper::compute_exact)
+        /// computes them. `space` takes the points sorted by azimuth; returns how many of its
+        /// leading values were written.
+        $(#[$m])*
+        pub(crate) fn $rays(
+            points: &StridedPoints<'_>,
+            obs: &mut [f32],
+            minh: &mut [f32],
+            offset: f64,
+            space: &mut [u32; CELLS],
+        ) -> usize {
+            $passes(
+                core::iter::once(*points),
+                obs,
+                minh,
+                offset,
+                POINTS_PER_PASS,
+                space,
+            )
+        }
 
-/// [`exact_rays`] for the points of all `views`, at most `per_pass` points (at least one)
-/// between two saturations of the counts; returns how many leading values of `space` it
-/// wrote.
-///
-/// The rays go in blocks of at most [`order::capacity`]`(CELLS)` points (165,801), each sorted
-/// by azimuth into `space` first ([`order`]): the views' points in order, as many whole views
-/// (or pieces of one) as fit.
-///
-/// While the rays are added, the observability plane holds each cell's count as the bits of a
-/// `u32` (an integer increment is one instruction, against a load, an addition and a store);
-/// the last pass over the planes turns the counts into floats.
-pub(crate) fn exact_rays_in_passes<'p, W: Word>(
-    views: impl Iterator<Item = StridedPoints<'p>> + Clone,
-    obs: &mut [f32],
-    minh: &mut [f32],
-    offset: f64,
-    per_pass: usize,
-    space: &mut [W; CELLS],
-) -> usize {
-    // One length for both, so that one bounds check per cell covers both.
-    let n = obs.len().min(minh.len());
-    let (Some(obs), Some(minh)) = (obs.get_mut(..n), minh.get_mut(..n)) else {
-        return 0;
+        /// [`exact_rays`] for the points of all `views`, at most `per_pass` points (at least one)
+        /// between two saturations of the counts; returns how many leading values of `space` it
+        /// wrote.
+        ///
+        /// The rays go in blocks of at most [`order::capacity`]`(CELLS)` points (165,801), each
+        /// sorted by azimuth into `space` first ([`order`]): the views' points in order, as many
+        /// whole views (or pieces of one) as fit.
+        ///
+        /// While the rays are added, the observability plane holds each cell's count as the bits of
+        /// a `u32` (an integer increment is one instruction, against a load, an addition and a
+        /// store); the last pass over the planes turns the counts into floats.
+        $(#[$m])*
+        pub(crate) fn $passes<'p, W: Word>(
+            views: impl Iterator<Item = StridedPoints<'p>> + Clone,
+            obs: &mut [f32],
+            minh: &mut [f32],
+            offset: f64,
+            per_pass: usize,
+            space: &mut [W; CELLS],
+        ) -> usize {
+            // One length for both, so that one bounds check per cell covers both.
+            let n = obs.len().min(minh.len());
+            let (Some(obs), Some(minh)) = (obs.get_mut(..n), minh.get_mut(..n)) else {
+                return 0;
+            };
+            // The minimum starts at +inf rather than NaN, so that it takes a plain comparison (no
+            // height is NaN: finite points and offset); a cell that no ray passed gets its NaN at
+            // the end, from its count. A count of 0 is the bits of 0.0.
+            obs.fill(0.0);
+            minh.fill(f32::INFINITY);
+            let per_pass = per_pass.max(1);
+            // At least 1: CELLS is far above SECTORS.
+            let block = order::capacity(CELLS).min(per_pass);
+            // The views in pieces of at most a block.
+            let mut pieces = views.flat_map(move |v| {
+                (0..v.len().div_ceil(block)).map(move |k| v.range(k * block, (k + 1) * block))
+            });
+            // Points whose rays were added since the counts were last saturated (at most
+            // `per_pass`).
+            let mut since = 0usize;
+            let mut written = 0usize;
+            loop {
+                // The next block: as many pieces as fit (at least one, each non-empty).
+                let (mut len, mut k) = (0usize, 0usize);
+                for p in pieces.clone() {
+                    if len + p.len() > block {
+                        break;
+                    }
+                    len += p.len();
+                    k += 1;
+                }
+                if k == 0 {
+                    break;
+                }
+                if since + len > per_pass {
+                    for o in obs.iter_mut() {
+                        *o = f32::from_bits(saturated(o.to_bits()));
+                    }
+                    since = 0;
+                }
+                since += len;
+                let sorted = order::$by_azimuth(pieces.clone().take(k), space);
+                written = written.max(order::SECTORS + sorted.len());
+                $cast(sorted.as_chunks::<3>().0, obs, minh, offset);
+                pieces.nth(k - 1);
+            }
+            for (m, o) in minh.iter_mut().zip(obs.iter_mut()) {
+                let count = o.to_bits();
+                // Exact: the count is at most 2^24.
+                *o = saturated(count) as f32;
+                if count == 0 {
+                    *m = f32::NAN;
+                }
+            }
+            written
+        }
     };
-    // The minimum starts at +inf rather than NaN, so that it takes a plain comparison (no
-    // height is NaN: finite points and offset); a cell that no ray passed gets its NaN at the
-    // end, from its count. A count of 0 is the bits of 0.0.
-    obs.fill(0.0);
-    minh.fill(f32::INFINITY);
-    let per_pass = per_pass.max(1);
-    // At least 1: CELLS is far above SECTORS.
-    let block = order::capacity(CELLS).min(per_pass);
-    // The views in pieces of at most a block.
-    let mut pieces = views.flat_map(move |v| {
-        (0..v.len().div_ceil(block)).map(move |k| v.range(k * block, (k + 1) * block))
-    });
-    // Points whose rays were added since the counts were last saturated (at most `per_pass`).
-    let mut since = 0usize;
-    let mut written = 0usize;
-    loop {
-        // The next block: as many pieces as fit (at least one, each non-empty).
-        let (mut len, mut k) = (0usize, 0usize);
-        for p in pieces.clone() {
-            if len + p.len() > block {
-                break;
-            }
-            len += p.len();
-            k += 1;
-        }
-        if k == 0 {
-            break;
-        }
-        if since + len > per_pass {
-            for o in obs.iter_mut() {
-                *o = f32::from_bits(saturated(o.to_bits()));
-            }
-            since = 0;
-        }
-        since += len;
-        let sorted = order::by_azimuth(pieces.clone().take(k), space);
-        written = written.max(order::SECTORS + sorted.len());
-        cast(sorted.as_chunks::<3>().0, obs, minh, offset);
-        pieces.nth(k - 1);
-    }
-    for (m, o) in minh.iter_mut().zip(obs.iter_mut()) {
-        let count = o.to_bits();
-        // Exact: the count is at most 2^24.
-        *o = saturated(count) as f32;
-        if count == 0 {
-            *m = f32::NAN;
-        }
-    }
-    written
 }
 
+exact_passes! {
+    fn exact_rays, exact_rays_in_passes(by_azimuth, cast)
+}
+
+exact_passes! {
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+    fn exact_rays_avx2, exact_rays_in_passes_avx2(by_azimuth_avx2, cast_avx2)
+}
+
+with_avx2_copy! {
 /// Adds the rays to the points of `rays` (x, y, z, as bits) to the planes. Not inlined:
 /// inlined where the planes' length is a constant (the mapper's split storage), the walk
 /// compiled to other registers and addressing, and ran slower
 /// (`docs/performance-log.md`, "Exact mode's cast, not inlined").
 #[inline(never)]
-fn cast<W: Word>(rays: &[[W; 3]], obs: &mut [f32], minh: &mut [f32], offset: f64) {
+fn cast | cast_avx2<W: Word>(rays: &[[W; 3]], obs: &mut [f32], minh: &mut [f32], offset: f64) {
     // One length for both, so that one bounds check per cell covers both.
     let n = obs.len().min(minh.len());
     let (Some(obs), Some(minh)) = (obs.get_mut(..n), minh.get_mut(..n)) else {
@@ -143,6 +165,7 @@ fn cast<W: Word>(rays: &[[W; 3]], obs: &mut [f32], minh: &mut [f32], offset: f64
             ray::<false>(x, y, z, obs, minh, offset);
         }
     }
+}
 }
 
 /// Adds the ray from the sensor to `(x, y, z)`: one transmission and its lowest height in every

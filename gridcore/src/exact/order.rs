@@ -78,11 +78,12 @@ fn sectors(c: &PointChunk, out: &mut [u32; CHUNK]) {
     }
 }
 
+with_avx2_copy! {
 /// Sorts the finite points of `views` (in all, at most [`capacity`]`(space.len())` points) by
 /// sector of azimuth into `space`: its first [`SECTORS`] words take the counts, the words
 /// after them each point's x, y and z, which this returns (three words per point). Points of
 /// one sector keep their order. Points beyond the capacity are left out.
-pub(crate) fn by_azimuth<'s, 'p, W: Word>(
+pub(crate) fn by_azimuth | by_azimuth_avx2<'s, 'p, W: Word>(
     views: impl Iterator<Item = StridedPoints<'p>> + Clone,
     space: &'s mut [W],
 ) -> &'s [W] {
@@ -130,6 +131,7 @@ pub(crate) fn by_azimuth<'s, 'p, W: Word>(
         });
     }
     out.get(..total).unwrap_or(&[])
+}
 }
 
 #[cfg(test)]

@@ -73,15 +73,15 @@ impl LayersBench {
         let (median, min, max) = spread(&mut ms);
         if let Some(lut_entries) = mapper.lut_entries() {
             println!("polar lookup table: {lut_entries} entries");
-            println!(
-                "polar code: {}",
-                if gridcore::isa::avx2_available() {
-                    "gridcore's AVX2 copy (chosen at run time; GRIDCORE_NO_AVX2=1 for the baseline)"
-                } else {
-                    "the baseline build's (no AVX2 copy on this CPU, or GRIDCORE_NO_AVX2 set)"
-                }
-            );
         }
+        println!(
+            "layer code: {}",
+            if gridcore::isa::avx2_available() {
+                "gridcore's AVX2 copy (chosen at run time; GRIDCORE_NO_AVX2=1 for the baseline)"
+            } else {
+                "the baseline build's (no AVX2 copy on this CPU, or GRIDCORE_NO_AVX2 set)"
+            }
+        );
         let f = mapper.footprint();
         println!(
             "mapper storage: {} bytes (layers {}, scratch {}, polar grid {}, lookup table {}, parts {})",
