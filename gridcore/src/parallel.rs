@@ -174,38 +174,49 @@ enum ScanTask<'a, E = [u32; 0]> {
     Done,
 }
 
-impl<E: AsRef<[u32]> + Sync> Task for ScanTask<'_, E> {
-    fn run(&mut self) {
-        match self {
-            ScanTask::Sparse {
-                sparse,
-                points,
-                stats,
-            } => *stats = sparse.compute(points),
-            ScanTask::ExactRays {
-                points,
-                runs,
-                space,
-                obs,
-                minh,
-                offset,
-            } => exact_part(*points, runs.clone(), space, obs, minh, *offset),
-            ScanTask::PolarRays {
-                points,
-                bins,
-                tables,
-                height_offset,
-                lut,
-                obs,
-                minh,
-            } => {
-                add_scan(bins, tables, points, *height_offset);
-                if !obs.is_empty() {
-                    remap_cells(lut, bins, 0, obs, minh);
+/// [`ScanTask`]'s [`Task::run`] and its AVX2 copy: each calls the steps of its own
+/// instruction set.
+macro_rules! scan_task_steps {
+    ($(#[$m:meta])* fn $name:ident($sparse:ident, $exact:ident, $add_scan:ident, $remap:ident)) => {
+        $(#[$m])*
+        fn $name(&mut self) {
+            match self {
+                ScanTask::Sparse {
+                    sparse,
+                    points,
+                    stats,
+                } => *stats = sparse.$sparse(points),
+                ScanTask::ExactRays {
+                    points,
+                    runs,
+                    space,
+                    obs,
+                    minh,
+                    offset,
+                } => $exact(*points, runs.clone(), space, obs, minh, *offset),
+                ScanTask::PolarRays {
+                    points,
+                    bins,
+                    tables,
+                    height_offset,
+                    lut,
+                    obs,
+                    minh,
+                } => {
+                    $add_scan(bins, tables, points, *height_offset);
+                    if !obs.is_empty() {
+                        $remap(lut, bins, 0, obs, minh);
+                    }
                 }
+                ScanTask::Done => {}
             }
-            ScanTask::Done => {}
         }
+    };
+}
+
+impl<E: AsRef<[u32]> + Sync> Task for ScanTask<'_, E> {
+    scan_task_steps! {
+        fn run(compute, exact_part, add_scan, remap_cells)
     }
 
     #[cfg(target_arch = "x86_64")]
@@ -215,40 +226,11 @@ impl<E: AsRef<[u32]> + Sync> Task for ScanTask<'_, E> {
 }
 
 impl<E: AsRef<[u32]> + Sync> ScanTask<'_, E> {
-    /// [`Task::run`] compiled for AVX2 ([`crate::isa`]).
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
-    fn run_avx2(&mut self) {
-        match self {
-            ScanTask::Sparse {
-                sparse,
-                points,
-                stats,
-            } => *stats = sparse.compute_avx2(points),
-            ScanTask::PolarRays {
-                points,
-                bins,
-                tables,
-                height_offset,
-                lut,
-                obs,
-                minh,
-            } => {
-                add_scan_avx2(bins, tables, points, *height_offset);
-                if !obs.is_empty() {
-                    remap_cells_avx2(lut, bins, 0, obs, minh);
-                }
-            }
-            ScanTask::ExactRays {
-                points,
-                runs,
-                space,
-                obs,
-                minh,
-                offset,
-            } => exact_part_avx2(*points, runs.clone(), space, obs, minh, *offset),
-            ScanTask::Done => {}
-        }
+    scan_task_steps! {
+        /// [`Task::run`] compiled for AVX2 ([`crate::isa`]).
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+        fn run_avx2(compute_avx2, exact_part_avx2, add_scan_avx2, remap_cells_avx2)
     }
 }
 
