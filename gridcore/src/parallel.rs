@@ -16,7 +16,7 @@
 //!   into the polar grid's plane, which it clears first); (2) the remap, by bands of
 //!   cells. The rays and the suffix pass take less time than the sparse layers, so the first
 //!   phase would not end sooner with the rays split too, and a split would add a merge of bin
-//!   planes. Instead, when `parts > 1`, the ray task goes on to remap the first third of the
+//!   planes. Instead, when `parts > 1`, the ray task goes on to remap the first eighth of the
 //!   cells in phase 1, and phase 2 remaps the rest, by `4 * parts` bands (at most
 //!   [`MAX_PARTS`]) that the threads take as they get free.
 //!
@@ -44,9 +44,10 @@ use core::ops::Range;
 
 /// The share of the remap's table groups that the polar ray task does in phase 1 when a scan
 /// is split (numerator, denominator), to fill the time the sparse layers take longer. How much
-/// longer depends on the CPU and on the code; a third did best on the AVX2 machine this was
-/// tuned on (the measurements: `docs/performance-log.md`, "The early remap's share").
-const EARLY_REMAP: (usize, usize) = (1, 3);
+/// longer depends on the CPU and on the code; an eighth did best on the AVX2 machine this was
+/// last tuned on, with the AVX2 copies and with the baseline code (the measurements:
+/// `docs/performance-log.md`, "The early remap's share" and "The early remap retuned").
+const EARLY_REMAP: (usize, usize) = (1, 8);
 
 /// Bands of the polar remap per part in phase 2: more tasks than threads, so that a thread
 /// whose bands went faster takes the next one, whatever the first phase left uneven.
