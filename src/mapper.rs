@@ -57,7 +57,7 @@ impl Mapper {
     /// Computes the layers of one scan. An error (which this type's own storage and table
     /// never cause) leaves no stale layers behind being taken for this scan's: it is returned.
     ///
-    /// Polar mode runs gridcore's AVX2 copy where the CPU has AVX2, FMA and BMI1/2 (the same
+    /// Both modes run gridcore's AVX2 copy where the CPU has AVX2, FMA and BMI1/2 (the same
     /// bits; `GRIDCORE_NO_AVX2=1` in the environment keeps the baseline code).
     pub fn compute(&mut self, points: &StridedPoints<'_>) -> Result<ScanStats> {
         let mode = self.mode();
