@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from .model import BACKBONES
+from .model import BACKBONES, DECODERS
 from .train import DEFAULT_TRAIN, DEFAULT_VAL
 
 
@@ -100,6 +100,10 @@ def parser() -> argparse.ArgumentParser:
                         "(inv-sqrt: 1/sqrt(frequency)), for rare classes such as person and rider")
     t.add_argument("--width", type=float, default=1.0, help="m3l width multiplier (default 1.0)")
     t.add_argument("--aspp-channels", type=int, default=256, help="ASPP channels (default 256)")
+    t.add_argument("--decoder", choices=DECODERS, default="none",
+                   help="none: DeepLabV3 as the paper (logits at stride 16, upsampled); v3plus: DeepLabV3+'s "
+                        "decoder, which joins the stride-4 features of the backbone before the classifier "
+                        "(sharper small objects; same contract)")
     t.add_argument("--pretrained", help="local file of ImageNet weights for the backbone (width 1); "
                                         "nothing is downloaded; without it the backbone is random")
     t.add_argument("--workers", type=int, help="loader worker processes (default: cores - 1, at most 8)")

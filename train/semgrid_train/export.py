@@ -43,7 +43,8 @@ def to_half(model):
 
 def model_from_checkpoint(state: dict):
     cfg = state["config"]
-    model = build_model(cfg["backbone"], len(INPUT_SETS[cfg["inputs"]]), cfg["width"], cfg["aspp_channels"])
+    model = build_model(cfg["backbone"], len(INPUT_SETS[cfg["inputs"]]), cfg["width"], cfg["aspp_channels"],
+                        decoder=cfg.get("decoder", "none"))
     model.load_state_dict(state["model"])
     return model.eval()
 
@@ -52,7 +53,7 @@ def training_record(state: dict) -> dict:
     """What ``semgrid.training`` records: the dataset, iterations, seed, settings, versions."""
     cfg = state["config"]
     keys = ("gt", "batch_size", "optimizer", "lr", "momentum", "weight_decay", "schedule", "warmup", "crop",
-            "class_weights", "class_weight_values", "width", "aspp_channels", "pretrained", "amp", "threads")
+            "class_weights", "class_weight_values", "width", "aspp_channels", "decoder", "pretrained", "amp", "threads")
     return {"dataset": cfg["dataset"], "iterations": state["iteration"], "planned_iterations": cfg["iterations"],
             "seed": cfg["seed"], "settings": {k: cfg.get(k) for k in keys},
             "tool_versions": cfg["tool_versions"]}

@@ -1,5 +1,7 @@
 """DeepLabV3 on grid maps: MobileNetV3-Large (torchvision) or Xception-41 / -65 (timm),
-output stride 16, an ASPP head, and a first convolution for C input channels.
+output stride 16, an ASPP head, and a first convolution for C input channels; optionally
+(``decoder="v3plus"``) DeepLabV3+'s decoder, which joins the ASPP's output with the backbone's
+stride-4 features before the classifier.
 
 The grid is 501 x 1001; backbones want multiples of 32, so :class:`GridSegmenter` pads the
 input (with 0, a normalised channel's mean) to 512 x 1024 inside the model and crops the logits
@@ -19,12 +21,20 @@ from .contract import NUM_CLASSES
 log = logging.getLogger(__name__)
 
 BACKBONES = ("m3l", "x41", "x65")
+DECODERS = ("none", "v3plus")
+"""``none``: DeepLabV3 (logits at stride 16, upsampled 16x); ``v3plus``: DeepLabV3+'s decoder
+(logits at stride 4, upsampled 4x)."""
+LOW_LEVEL_CHANNELS = 24
+"""Channels the decoder projects the stride-4 features to (DeepLabV3+ uses 48 with 256 in the
+head; the demo's head has 48)."""
 ASPP_RATES = (6, 12, 18)
 """Atrous rates at output stride 16 (DeepLabV3's)."""
 PAD_MULTIPLE = 32
 
 
 def _m3l(in_channels: int, width: float) -> tuple[nn.Module, int]:
+    """MobileNetV3-Large's feature blocks (the last dilated: output stride 16) and their output
+    channels; blocks 0-3 end at stride 4 (see :func:`_m3l_stride4_blocks`)."""
     import torchvision
 
     net = torchvision.models.mobilenet_v3_large(weights=None, width_mult=width, dilated=True)
@@ -36,21 +46,69 @@ def _m3l(in_channels: int, width: float) -> tuple[nn.Module, int]:
     return features, features[-1].out_channels
 
 
-class _TimmFeatures(nn.Module):
-    def __init__(self, net):
+def _m3l_stride4_blocks(features: nn.Sequential, in_channels: int) -> tuple[int, int]:
+    """How many of the first blocks give the stride-4 features (the most blocks whose output is
+    a quarter of the input's size, found by running a 64 x 64 grid through them), and their
+    channels."""
+    x = torch.zeros(1, in_channels, 64, 64)
+    split, channels = None, 0
+    was_training = features.training
+    features.eval()
+    with torch.no_grad():
+        for i, block in enumerate(features):
+            x = block(x)
+            if x.shape[-1] == 16:
+                split, channels = i + 1, x.shape[1]
+    features.train(was_training)
+    if split is None:
+        raise ValueError("MobileNetV3 without stride-4 features")
+    return split, channels
+
+
+class _M3lFeatures(nn.Module):
+    """MobileNetV3's blocks, returning (stride-4 features, last features)."""
+
+    def __init__(self, features: nn.Sequential, in_channels: int):
         super().__init__()
-        self.net = net
+        self.features = features
+        self.split, self.low_channels = _m3l_stride4_blocks(features, in_channels)
 
     def forward(self, x):
-        return self.net(x)[-1]
+        low = x
+        for i, block in enumerate(self.features):
+            x = block(x)
+            if i + 1 == self.split:
+                low = x
+        return low, x
 
 
-def _xception(name: str, in_channels: int) -> tuple[nn.Module, int]:
+class _TimmFeatures(nn.Module):
+    """A timm features-only backbone; with ``low``, returns (stride-4 features, last features)."""
+
+    def __init__(self, net, low: bool):
+        super().__init__()
+        self.net = net
+        self.low = low
+
+    def forward(self, x):
+        out = self.net(x)
+        return (out[0], out[-1]) if self.low else out[-1]
+
+
+def _xception(name: str, in_channels: int, low: bool) -> tuple[nn.Module, int, int]:
+    """The backbone, its last features' channels and (with ``low``) its stride-4 features'."""
     import timm
 
+    out_indices = (-1,)
+    if low:
+        probe = timm.create_model(name, pretrained=False, features_only=True, output_stride=16,
+                                  in_chans=in_channels)
+        reductions = probe.feature_info.reduction()
+        out_indices = (reductions.index(4), len(reductions) - 1)
     net = timm.create_model(name, pretrained=False, features_only=True, output_stride=16,
-                            in_chans=in_channels, out_indices=(-1,))
-    return _TimmFeatures(net), net.feature_info.channels()[-1]
+                            in_chans=in_channels, out_indices=out_indices)
+    channels = net.feature_info.channels()
+    return _TimmFeatures(net, low), channels[-1], channels[0]
 
 
 class DeepLabHead(nn.Sequential):
@@ -68,20 +126,56 @@ class DeepLabHead(nn.Sequential):
         )
 
 
+def _separable(cin: int, cout: int) -> list[nn.Module]:
+    """A depthwise-separable 3x3 convolution with batch norm and ReLU (DeepLabV3+'s decoder)."""
+    return [nn.Conv2d(cin, cin, 3, padding=1, groups=cin, bias=False), nn.BatchNorm2d(cin), nn.ReLU(),
+            nn.Conv2d(cin, cout, 1, bias=False), nn.BatchNorm2d(cout), nn.ReLU()]
+
+
+class DeepLabV3PlusHead(nn.Module):
+    """DeepLabV3+'s head: ASPP on the last features, upsampled to the stride-4 features (projected
+    to :data:`LOW_LEVEL_CHANNELS`), joined with them, two separable 3x3 convolutions, the
+    classifier; logits at stride 4."""
+
+    def __init__(self, in_channels: int, low_channels: int, channels: int, classes: int = NUM_CLASSES):
+        from torchvision.models.segmentation.deeplabv3 import ASPP
+
+        super().__init__()
+        self.aspp = ASPP(in_channels, list(ASPP_RATES), channels)
+        self.low = nn.Sequential(nn.Conv2d(low_channels, LOW_LEVEL_CHANNELS, 1, bias=False),
+                                 nn.BatchNorm2d(LOW_LEVEL_CHANNELS), nn.ReLU())
+        self.fuse = nn.Sequential(*_separable(channels + LOW_LEVEL_CHANNELS, channels),
+                                  *_separable(channels, channels))
+        self.classifier = nn.Conv2d(channels, classes, 1)
+
+    def forward(self, features):
+        low, x = features
+        x = self.aspp(x)
+        x = F.interpolate(x, size=low.shape[-2:], mode="bilinear", align_corners=False)
+        return self.classifier(self.fuse(torch.cat([x, self.low(low)], dim=1)))
+
+
 class GridSegmenter(nn.Module):
     """Backbone + head on ``[N, C, 501, 1001]`` grids; returns ``[N, 12, 501, 1001]`` logits."""
 
-    def __init__(self, backbone: str, in_channels: int, width: float = 1.0, aspp_channels: int = 256):
+    def __init__(self, backbone: str, in_channels: int, width: float = 1.0, aspp_channels: int = 256,
+                 decoder: str = "none"):
         super().__init__()
+        if decoder not in DECODERS:
+            raise ValueError(f"unknown decoder {decoder!r} (one of {', '.join(DECODERS)})")
+        plus = decoder == "v3plus"
         if backbone == "m3l":
-            self.backbone, out = _m3l(in_channels, width)
+            features, out = _m3l(in_channels, width)
+            self.backbone = _M3lFeatures(features, in_channels) if plus else features
+            low_channels = self.backbone.low_channels if plus else 0
         elif backbone in ("x41", "x65"):
             if width != 1.0:
                 raise ValueError("--width applies to m3l only; Xception comes at full width")
-            self.backbone, out = _xception({"x41": "xception41", "x65": "xception65"}[backbone], in_channels)
+            self.backbone, out, low_channels = _xception({"x41": "xception41", "x65": "xception65"}[backbone],
+                                                         in_channels, plus)
         else:
             raise ValueError(f"unknown backbone {backbone!r} (one of {', '.join(BACKBONES)})")
-        self.head = DeepLabHead(out, aspp_channels)
+        self.head = DeepLabV3PlusHead(out, low_channels, aspp_channels) if plus else DeepLabHead(out, aspp_channels)
 
     def forward(self, x):
         h, w = x.shape[-2], x.shape[-1]
@@ -94,11 +188,11 @@ class GridSegmenter(nn.Module):
 
 
 def build_model(backbone: str, in_channels: int, width: float = 1.0, aspp_channels: int = 256,
-                pretrained: str | None = None) -> GridSegmenter:
+                pretrained: str | None = None, decoder: str = "none") -> GridSegmenter:
     """The model, randomly initialised; with ``pretrained``, a local file of ImageNet weights
     (a torchvision or timm state dict for the same backbone at width 1) is loaded into the
     backbone, except its first convolution (which takes the grid's channels, not RGB)."""
-    model = GridSegmenter(backbone, in_channels, width, aspp_channels)
+    model = GridSegmenter(backbone, in_channels, width, aspp_channels, decoder)
     if pretrained is not None:
         load_pretrained(model, pretrained)
     return model

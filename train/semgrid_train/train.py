@@ -99,6 +99,8 @@ class TrainConfig:
     point_dropout: float = 0.0
     intensity_jitter: float = 0.0
     grid_augment: bool = True
+    # DeepLabV3 ("none") or DeepLabV3+'s decoder ("v3plus"); runs of before it have none.
+    decoder: str = "none"
 
     def point_augment(self):
         from .points import PointAugment
@@ -157,6 +159,7 @@ class TrainConfig:
             class_weights=args.class_weights,
             width=args.width,
             aspp_channels=args.aspp_channels,
+            decoder=getattr(args, "decoder", "none"),
             pretrained=args.pretrained,
             workers=args.workers if args.workers is not None else default_workers(),
             threads=args.threads,
@@ -459,7 +462,7 @@ class Session:
     @classmethod
     def build(cls, cfg: TrainConfig, state: dict | None, channels: int, dist: Distributed) -> "Session":
         model = build_model(cfg.backbone, channels, cfg.width, cfg.aspp_channels,
-                            None if state else cfg.pretrained).to(dist.device)
+                            None if state else cfg.pretrained, cfg.decoder).to(dist.device)
         if state is not None:
             model.load_state_dict(state["model"])
         elif cfg.pretrained is None:
