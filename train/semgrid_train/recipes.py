@@ -29,9 +29,10 @@ REPO = Path(__file__).resolve().parents[2]
 DEMO_SEQUENCES = [f"{i:02d}" for i in range(41) if i != 8]
 
 RECIPES = {
-    # The demo model: half-width MobileNetV3-Large, 48 ASPP channels, five layers; 40 cities
-    # of the city simulator (seeds 1000 + sequence) for training, trained from the raw scans
-    # with point-space augmentation; seed 2008 for validation, seed 3008 (unseen) for the eval.
+    # The demo model: half-width MobileNetV3-Large, 48 ASPP channels, DeepLabV3+'s decoder, five
+    # layers; 40 cities of the city simulator (seeds 1000 + sequence) for training, trained from
+    # the raw scans with point-space augmentation; seed 2008 for validation, seed 3008 (unseen)
+    # for the eval.
     "demo": {
         "file": "demo-m3l-ido.onnx",
         # Contract version 2 (the default); demo-m3l-ido-v1.onnx is the same export as version 1.
@@ -42,8 +43,8 @@ RECIPES = {
         "test_seed": 3008,
         "points": True,
         "train": ["--backbone", "m3l", "--inputs", "ido", "--width", "0.5", "--aspp-channels", "48",
-                  "--crop", "256x512", "--iterations", "4800", "--optimizer", "adamw", "--lr", "2e-3",
-                  "--weight-decay", "1e-4", "--schedule", "cosine", "--val-every", "600",
+                  "--decoder", "v3plus", "--crop", "256x512", "--iterations", "4800", "--optimizer", "adamw",
+                  "--lr", "2e-3", "--weight-decay", "1e-4", "--schedule", "cosine", "--val-every", "600",
                   "--checkpoint-every", "300", "--class-weights", "inv-sqrt", "--workers", "1", "--seed", "1",
                   "--train-sequences", ",".join(DEMO_SEQUENCES),
                   "--rotate", "20", "--mirror", "--point-dropout", "0.1", "--intensity-jitter", "0.02"],
