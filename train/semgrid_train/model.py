@@ -83,32 +83,30 @@ class _M3lFeatures(nn.Module):
 
 
 class _TimmFeatures(nn.Module):
-    """A timm features-only backbone; with ``low``, returns (stride-4 features, last features)."""
+    """A timm features-only backbone with all its levels: returns its last features, or with
+    ``low`` set to a level's index, (that level's features, the last features)."""
 
-    def __init__(self, net, low: bool):
+    def __init__(self, net, low: int | None):
         super().__init__()
         self.net = net
         self.low = low
 
     def forward(self, x):
         out = self.net(x)
-        return (out[0], out[-1]) if self.low else out[-1]
+        return out[-1] if self.low is None else (out[self.low], out[-1])
 
 
 def _xception(name: str, in_channels: int, low: bool) -> tuple[nn.Module, int, int]:
-    """The backbone, its last features' channels and (with ``low``) its stride-4 features'."""
+    """The backbone, its last features' channels and (with ``low``) its stride-4 features'
+    (without, the last features' again)."""
     import timm
 
-    out_indices = (-1,)
-    if low:
-        probe = timm.create_model(name, pretrained=False, features_only=True, output_stride=16,
-                                  in_chans=in_channels)
-        reductions = probe.feature_info.reduction()
-        out_indices = (reductions.index(4), len(reductions) - 1)
     net = timm.create_model(name, pretrained=False, features_only=True, output_stride=16,
-                            in_chans=in_channels, out_indices=out_indices)
+                            in_chans=in_channels)
+    reductions = net.feature_info.reduction()
     channels = net.feature_info.channels()
-    return _TimmFeatures(net, low), channels[-1], channels[0]
+    level = reductions.index(4) if low else None
+    return _TimmFeatures(net, level), channels[-1], channels[-1 if level is None else level]
 
 
 class DeepLabHead(nn.Sequential):
