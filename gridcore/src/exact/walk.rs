@@ -208,35 +208,54 @@ fn fast_loop(
         t: [mut t0, mut t1],
         n: [mut n0, mut n1],
     } = *f;
+    // Only the loop's last step clamps its exit to the point (`min(t, 1.0)`); for every other
+    // step the clamp changes nothing and is left out (one instruction of about fifteen per
+    // cell; `docs/performance-log.md`, "Exact mode's walk without the clamp"). Why: an axis's
+    // last step crosses its stop (the border into the point's column or row, or the grid's
+    // edge where the point lies beyond it), at a distance m <= 501 cells from the sensor that
+    // the point is at least as far as; every earlier step of that axis crosses a border at
+    // least one cell before, whose exact parameter is at most (m - 1) / m <= 1 - 1/501. The
+    // computed parameter is one division and at most 1001 additions of a rounded delta, each
+    // rounding by less than 2^-53 of a value under 2: off by less than 1e-12, still below 1.
+    // (A corner step is the last one when either axis's is.)
     loop {
         if t0 < t1 {
-            visit(index, t_entry, min(t0, 1.0));
+            n0 -= 1;
+            if n0 == 0 {
+                visit(index, t_entry, min(t0, 1.0));
+                index = index.wrapping_add_signed(s0);
+                t_entry = t0;
+                t0 += d0;
+                break;
+            }
+            visit(index, t_entry, t0);
             index = index.wrapping_add_signed(s0);
             t_entry = t0;
             t0 += d0;
-            n0 -= 1;
-            if n0 == 0 {
+        } else if t1 < t0 {
+            n1 -= 1;
+            if n1 == 0 {
+                visit(index, t_entry, min(t1, 1.0));
+                index = index.wrapping_add_signed(s1);
+                t_entry = t1;
+                t1 += d1;
                 break;
             }
-        } else if t1 < t0 {
-            visit(index, t_entry, min(t1, 1.0));
+            visit(index, t_entry, t1);
             index = index.wrapping_add_signed(s1);
             t_entry = t1;
             t1 += d1;
-            n1 -= 1;
-            if n1 == 0 {
-                break;
-            }
         } else {
             // A corner: diagonally, as in the general loop.
-            visit(index, t_entry, min(t0, 1.0));
+            n0 -= 1;
+            n1 -= 1;
+            let last = (n0 == 0) | (n1 == 0);
+            visit(index, t_entry, if last { min(t0, 1.0) } else { t0 });
             index = index.wrapping_add_signed(s0).wrapping_add_signed(s1);
             t_entry = t0;
             t0 += d0;
             t1 += d1;
-            n0 -= 1;
-            n1 -= 1;
-            if (n0 == 0) | (n1 == 0) {
+            if last {
                 break;
             }
         }
@@ -304,6 +323,43 @@ mod tests {
         ] {
             assert_eq!(cells(x, y).1, want, "ray to ({x}, {y})");
         }
+    }
+
+    #[test]
+    fn only_the_last_exit_may_reach_the_point() {
+        // What the fast loop's unclamped exits rest on (see `fast_loop`): before the last
+        // cell a ray crosses, every exit is below 1, and the last one is at most 1. Rays to
+        // points on cell borders (as near as f32 gets) and a few ulps either side, in every
+        // direction, near and far, some beyond the grid's edge.
+        let mut rays = 0usize;
+        for k in 0..4000u32 {
+            let a = k as f32 * 0.7713 + 0.001;
+            let r = [0.37f32, 3.0, 11.3, 24.9, 49.9, 60.0][k as usize % 6];
+            let (x0, y0) = (r * libm::cosf(a), r * libm::sinf(a));
+            // The border nearest to the point along x, or along y.
+            let x_border = libm::roundf((x0 + 50.05) / 0.1) * 0.1 - 50.05;
+            let y_border = 25.05 - libm::roundf((25.05 - y0) / 0.1) * 0.1;
+            for d in -2i32..=2 {
+                let nudge = |v: f32| f32::from_bits(v.to_bits().wrapping_add_signed(d));
+                for (x, y) in [(nudge(x_border), y0), (x0, nudge(y_border))] {
+                    let mut exits = [0.0f64; 2048];
+                    let mut n = 0;
+                    trace(x, y, |_, t0, t1| {
+                        assert!(t0 <= t1, "entry {t0} after exit {t1} ({x}, {y})");
+                        exits[n] = t1;
+                        n += 1;
+                    });
+                    let Some((last, before)) = exits[..n].split_last() else {
+                        continue;
+                    };
+                    assert!(*last <= 1.0, "last exit {last} past the point ({x}, {y})");
+                    let below = before.iter().all(|&t| t < 1.0);
+                    assert!(below, "an exit before the last at 1 ({x}, {y})");
+                    rays += 1;
+                }
+            }
+        }
+        assert!(rays > 39_000, "{rays} rays crossed a cell");
     }
 
     #[test]
