@@ -4,11 +4,18 @@
 //! f64, so that the ray's last cell is exactly the cell that [`crate::geometry::cell_of`] gives
 //! the point.
 //!
+//! Step rule: from the sensor's cell, the walk steps into the neighbouring cell whose border
+//! the ray crosses first (the smaller of the next column and row borders' parameters), but never
+//! past the point's column or row: once in one of them it steps along the other only, until it
+//! reaches the point's cell (not visited) or leaves the grid. A visited cell's entry is the
+//! parameter of the border last crossed (the larger, where both were), its exit the smaller of
+//! the next borders' parameters, clamped to the point (1).
+//!
 //! Tie rule: where the projection passes exactly through a cell corner (both borders crossed at
 //! the same f64 parameter), the traversal steps diagonally: the two cells that only touch the
 //! corner are crossed with zero length and are not transmissions.
 
-use crate::geometry::{cell_of_grid_coords, grid_coords, COLS, ROWS, SENSOR_CELL};
+use crate::geometry::{grid_coords, COLS, ROWS, SENSOR_CELL};
 
 /// Grid coordinates of the sensor origin.
 #[inline(always)]
@@ -53,11 +60,11 @@ pub(crate) fn trace(px: f32, py: f32, mut visit: impl FnMut(usize, f64, f64)) {
     if du == 0.0 && dv == 0.0 {
         return;
     }
-    // The point's cell, or a never-matching index when it is outside the grid.
-    let end_index = cell_of_grid_coords(u1, v1).map_or(usize::MAX, |c| c.linear());
-    // Saturating casts: only used to stop stepping past the point's row / column.
-    let end_col = libm::floor(u1) as i64;
-    let end_row = libm::floor(v1) as i64;
+    // Only used to stop stepping past the point's row / column, which lie in the grid or
+    // beyond its edge: clamped to one past either edge, which changes no comparison with a
+    // column or row of the grid.
+    let end_col = floor_within(u1, COLS);
+    let end_row = floor_within(v1, ROWS);
 
     let mut col = SENSOR_CELL.col as i64;
     let mut row = SENSOR_CELL.row as i64;
@@ -94,18 +101,18 @@ pub(crate) fn trace(px: f32, py: f32, mut visit: impl FnMut(usize, f64, f64)) {
     let mut t_entry = 0.0f64;
 
     // The fast loop, for the steps before the ray reaches the point's column or row (or the
-    // grid border, which the clamped ends stand for): there the general loop's step choice is
-    // the border parameters' order alone, no step leaves the grid and no cell is the point's.
-    // (Where the end lies outside the grid, the loop stops when the ray leaves it: the general
-    // loop would return at that step, and so does the check after this loop.)
+    // grid border, which the clamped ends stand for): there the step rule's choice is the
+    // border parameters' order alone, no step leaves the grid and no cell is the point's.
+    // (Where the end lies outside the grid, the loop stops when the ray leaves it, where the
+    // walk ends: the check after this loop.)
     // The loop counts the column and row steps left before the stops rather than comparing
     // each step's column and row with them: one decrement and test per step, and neither the
     // column, the row nor their steps take a register in the loop. It makes the step choice
     // first and then visits the cell with its exit known: the smaller border parameter
     // (either, where they are equal), clamped to the point. A cell's entry is the parameter of
-    // the border just crossed, which the general loop writes as a maximum: here the entry is
-    // never above either border parameter (they only grow, and a step takes the smaller), so
-    // that maximum is the crossed border's parameter.
+    // the border just crossed: the entry is never above either border parameter (they only
+    // grow, and a step takes the smaller), so the larger of the crossed ones is the one
+    // crossed last.
     let stop_col = end_col.clamp(-1, COLS as i64);
     let stop_row = end_row.clamp(-1, ROWS as i64);
     let cols_left = stop_col.abs_diff(col);
@@ -143,43 +150,38 @@ pub(crate) fn trace(px: f32, py: f32, mut visit: impl FnMut(usize, f64, f64)) {
         return;
     }
 
-    // The general loop, to the end.
-    loop {
-        if index == end_index {
-            return;
-        }
-        let t_exit = min(min(t_max_col, t_max_row), 1.0);
-        visit(index, t_entry, t_exit);
-
-        // Never step past the point's column or row: keeps rounding from overshooting the
-        // point's cell and bounds the loop. A tie (an exact corner) steps diagonally.
-        let mut go_col = t_max_col <= t_max_row && col != end_col;
-        let mut go_row = t_max_row <= t_max_col && row != end_row;
-        if !go_col && !go_row {
-            if col == end_col {
-                go_row = true;
-            } else {
-                go_col = true;
-            }
-        }
-        if go_col {
-            col += step_col;
-            if col < 0 || col >= COLS as i64 {
-                return;
-            }
+    // The rest, to the end. The fast part stopped in the point's column or row (or left the
+    // grid, above), and the walk never steps past either (which keeps rounding from
+    // overshooting the point's cell and bounds it): from the point's row only column steps are
+    // left, up to its column (its cell, not visited) or out of the grid; from its column only
+    // row steps, whatever the border parameters' order (which then only gives the exit).
+    if row == end_row {
+        for _ in 0..stop_col.abs_diff(col) {
+            visit(index, t_entry, min(min(t_max_col, t_max_row), 1.0));
             index = index.wrapping_add_signed(step_col_index);
             t_entry = t_max_col;
             t_max_col += t_delta_col;
         }
-        if go_row {
-            row += step_row;
-            if row < 0 || row >= ROWS as i64 {
-                return;
-            }
+    } else {
+        debug_assert!(col == end_col, "stopped in the row or column");
+        for _ in 0..stop_row.abs_diff(row) {
+            visit(index, t_entry, min(min(t_max_col, t_max_row), 1.0));
             index = index.wrapping_add_signed(step_row_index);
             t_entry = max(t_entry, t_max_row);
             t_max_row += t_delta_row;
         }
+    }
+}
+
+/// `floor(x)` clamped to `-1..=len` (`x` finite), without libm's floor: for the clamped value,
+/// a cast where it is not negative.
+#[inline(always)]
+fn floor_within(x: f64, len: usize) -> i64 {
+    let c = x.clamp(-1.0, len as f64);
+    if c < 0.0 {
+        -1
+    } else {
+        c as i64
     }
 }
 
@@ -246,7 +248,7 @@ fn fast_loop(
             t_entry = t1;
             t1 += d1;
         } else {
-            // A corner: diagonally, as in the general loop.
+            // A corner: diagonally (the tie rule).
             n0 -= 1;
             n1 -= 1;
             let last = (n0 == 0) | (n1 == 0);
