@@ -16,9 +16,10 @@
 //!   into the polar grid's plane, which it clears first); (2) the remap, by bands of
 //!   cells. The rays and the suffix pass take less time than the sparse layers, so the first
 //!   phase would not end sooner with the rays split too, and a split would add a merge of bin
-//!   planes. Instead, when `parts > 1`, the ray task goes on to remap the first eighth of the
-//!   cells in phase 1, and phase 2 remaps the rest, by `4 * parts` bands (at most
-//!   [`MAX_PARTS`]) that the threads take as they get free.
+//!   planes. Instead, when `parts > 1`, the ray task goes on to remap the first sixteenth of
+//!   the cells in phase 1, and phase 2 remaps the rest, by `4 * parts` bands (at most
+//!   [`MAX_PARTS`]) of about equal work (table entries and cells), which the threads take as
+//!   they get free.
 //!
 //! Why the result equals the single-threaded one bit for bit: a ray's contributions are whole
 //! counts (exact in `f32` far beyond any scan) and minima, and neither depends on the order
@@ -44,10 +45,12 @@ use core::ops::Range;
 
 /// The share of the remap's table groups that the polar ray task does in phase 1 when a scan
 /// is split (numerator, denominator), to fill the time the sparse layers take longer. How much
-/// longer depends on the CPU and on the code; an eighth did best on the AVX2 machine this was
-/// last tuned on, with the AVX2 copies and with the baseline code (the measurements:
-/// `docs/performance-log.md`, "The early remap's share" and "The early remap retuned").
-const EARLY_REMAP: (usize, usize) = (1, 8);
+/// longer depends on the CPU and on the code: on a Zen 2 VM, with the AVX2 copies, an eighth
+/// did best and a sixth to none were within the noise; on a Zen 5 VM, with phase 2's bands
+/// balanced by work, an eighth made the ray task the longer one, and a sixteenth or none
+/// were about 3 % faster (the measurements: `docs/performance-log.md`, "The early remap's
+/// share", "The early remap retuned" and "The remap's bands by work").
+const EARLY_REMAP: (usize, usize) = (1, 16);
 
 /// Bands of the polar remap per part in phase 2: more tasks than threads, so that a thread
 /// whose bands went faster takes the next one, whatever the first phase left uneven.
@@ -139,6 +142,57 @@ fn bands<'a, T>(mut v: &'a mut [T], n: usize, align: usize, out: &mut [&'a mut [
         v = tail;
     }
     n
+}
+
+/// The cells of each of `n` bands (1 to [`MAX_PARTS`]) of the remap of the `cells` cells from
+/// table group `first` on, into `out`; returns the number of bands. The bands are whole groups
+/// (the one that reaches the grid's last, partial group takes it; any after it are empty) of
+/// about equal work by
+/// [`PolarLut::work_before`]: each ends at the first group border where the work from `first`
+/// reaches its share. (Bands of equal cells were up to 1.7x apart: the cells near the sensor's
+/// row overlap more polar bins.)
+fn remap_bands<E: AsRef<[u32]>>(
+    lut: &PolarLut<E>,
+    first: usize,
+    cells: usize,
+    n: usize,
+    out: &mut [usize; MAX_PARTS],
+) -> usize {
+    let n = n.clamp(1, MAX_PARTS);
+    let end = first + cells.div_ceil(GROUP_CELLS);
+    let (start_work, end_work) = (lut.work_before(first), lut.work_before(end));
+    let total = end_work.saturating_sub(start_work);
+    let (mut at, mut left) = (first, cells);
+    for (k, size) in out.iter_mut().take(n).enumerate() {
+        if k + 1 == n {
+            *size = left;
+            break;
+        }
+        let share = start_work + total * (k as u64 + 1) / n as u64;
+        let mut stop = at;
+        while stop < end && lut.work_before(stop) < share {
+            stop += 1;
+        }
+        *size = ((stop - at) * GROUP_CELLS).min(left);
+        left -= *size;
+        at = stop;
+    }
+    n
+}
+
+/// Splits `v` into consecutive parts of `sizes` values (the last part takes what is left),
+/// into `out`.
+fn split_sized<'a, T>(mut v: &'a mut [T], sizes: &[usize], out: &mut [&'a mut [T]]) {
+    for (k, (slot, &size)) in out.iter_mut().zip(sizes).enumerate() {
+        let at = if k + 1 == sizes.len() {
+            v.len()
+        } else {
+            size.min(v.len())
+        };
+        let (head, tail) = core::mem::take(&mut v).split_at_mut(at);
+        *slot = head;
+        v = tail;
+    }
 }
 
 /// Phase 1: the sparse layers, or the rays of one run of points.
@@ -646,10 +700,12 @@ where
         {
             let mut obs_bands: [&mut [f32]; MAX_PARTS] = Default::default();
             let mut min_bands: [&mut [f32]; MAX_PARTS] = Default::default();
-            // Bands of whole groups of the table.
+            // Bands of whole groups of the table, of about equal work.
             let n = (REMAP_BANDS_PER_PART * parts).min(MAX_PARTS);
-            let b = bands(obs, n, GROUP_CELLS, &mut obs_bands);
-            bands(minh, n, GROUP_CELLS, &mut min_bands);
+            let mut sizes = [0usize; MAX_PARTS];
+            let b = remap_bands(lut, early, obs.len(), n, &mut sizes);
+            split_sized(obs, &sizes[..b], &mut obs_bands);
+            split_sized(minh, &sizes[..b], &mut min_bands);
             let mut remaps: [RemapTask<'_, E>; MAX_PARTS] =
                 core::array::from_fn(|_| RemapTask::Done);
             let mut first_group = early;
@@ -680,6 +736,64 @@ where
 mod tests {
     use super::*;
     use std::vec::Vec;
+
+    #[test]
+    fn remap_bands_are_whole_groups_of_about_equal_work() {
+        let cfg = PolarConfig::default();
+        let len = PolarLut::<&[u32]>::required_len(cfg).unwrap();
+        let lut = PolarLut::build(std::vec![0u32; len], cfg).unwrap();
+        let groups = CELLS.div_ceil(GROUP_CELLS);
+        let work = |a: usize, b: usize| lut.work_before(b) - lut.work_before(a);
+        // No border between whole groups can balance closer than the heaviest group.
+        let heaviest = (0..groups).map(|g| work(g, g + 1)).max().unwrap();
+        for n in [1, 2, 3, 8, 16] {
+            for first in [0, groups / 16, groups / 8, groups - 3] {
+                let cells = CELLS - first * GROUP_CELLS;
+                let mut sizes = [0usize; MAX_PARTS];
+                let b = remap_bands(&lut, first, cells, n, &mut sizes);
+                assert_eq!(b, n);
+                assert_eq!(
+                    sizes[..b].iter().sum::<usize>(),
+                    cells,
+                    "{n} bands from {first}"
+                );
+                let mut at = first;
+                let mut works = Vec::new();
+                for (k, &size) in sizes[..b].iter().enumerate() {
+                    // Whole groups, but for the band that reaches the grid's last one.
+                    let next = at + size.div_ceil(GROUP_CELLS);
+                    let whole = size % GROUP_CELLS == 0;
+                    assert!(whole || next == groups, "band {k} of {n} from {first}");
+                    works.push(work(at, next));
+                    at = next;
+                }
+                assert_eq!(at, groups);
+                let total = work(first, groups);
+                let fair = total / n as u64;
+                for (k, &w) in works.iter().enumerate() {
+                    assert!(
+                        w.abs_diff(fair) <= heaviest + 1,
+                        "band {k} of {n} from {first}: {w} against {fair} ({heaviest})"
+                    );
+                }
+            }
+        }
+        // Bands of equal cells (the split before) were far apart: the densest of eight, after
+        // the first sixteenth, held 1.7x the work of the lightest.
+        let (first, n) = (groups / 16, 8);
+        let rest = groups - first;
+        let mut at = first;
+        let equal: Vec<u64> = (0..n)
+            .map(|k| {
+                let next = at + rest / n + usize::from(k < rest % n);
+                let w = work(at, next);
+                at = next;
+                w
+            })
+            .collect();
+        let (lo, hi) = (equal.iter().min().unwrap(), equal.iter().max().unwrap());
+        assert!(hi * 10 > lo * 15, "equal cells: {equal:?}");
+    }
 
     #[test]
     fn exact_shares_cover_every_run_once_and_balance_the_sparse_layers() {

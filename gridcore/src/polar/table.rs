@@ -66,6 +66,21 @@ impl<E: AsRef<[u32]>> PolarLut<E> {
         self.buf.as_ref().get(BLOCKS + 1).map_or(0, |&n| n as usize)
     }
 
+    /// The remap's work for the cells of the groups before `group` (at most the grid's
+    /// groups), in the units that the parallel remap balances its bands by: the table words
+    /// of those groups' blocks, plus one per cell (a cell's rounding and its two stores cost
+    /// about what one word's gather and addition do; fitted to the remap's bands timed on a
+    /// Zen 5 VM, `docs/performance-log.md`, "The remap's bands by work"). Never decreases
+    /// with `group`.
+    pub(crate) fn work_before(&self, group: usize) -> u64 {
+        let (offsets, _, _) = self.parts();
+        let g = group.min(GROUPS);
+        let words = offsets
+            .get(g * BLOCKS_PER_GROUP)
+            .map_or(0, |&o| u64::from(o));
+        words + (g * GROUP_CELLS) as u64
+    }
+
     /// Gives back the storage.
     pub fn into_inner(self) -> E {
         self.buf

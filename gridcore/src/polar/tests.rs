@@ -230,6 +230,29 @@ fn the_blocked_remap_equals_a_plain_per_cell_remap() {
 }
 
 #[test]
+fn the_remaps_work_counts_every_slot_and_cell_once() {
+    let cfg = PolarConfig {
+        azimuth_bins: 1024,
+        range_bin_m: 0.5,
+    };
+    let len = PolarLut::<&[u32]>::required_len(cfg).unwrap();
+    let lut = PolarLut::build(vec![0u32; len], cfg).unwrap();
+    assert_eq!(lut.work_before(0), 0);
+    let slots = (lut.storage_len() - HEADER_LEN) as u64;
+    let all = slots + (GROUPS * GROUP_CELLS) as u64;
+    assert_eq!(lut.work_before(GROUPS), all);
+    assert_eq!(lut.work_before(GROUPS + 7), all);
+    for g in 0..GROUPS {
+        // Each group's share: its cells and at least one slot of 8 entries per block.
+        let own = lut.work_before(g + 1) - lut.work_before(g);
+        assert!(
+            own >= (GROUP_CELLS + GROUP_CELLS) as u64,
+            "group {g}: {own}"
+        );
+    }
+}
+
+#[test]
 fn the_table_pads_little_and_a_group_sampled_again_gives_the_same_slots() {
     // Groups whose entries do not fit the builder's cache are sampled again cell by cell;
     // no cache at all takes that path for every group, which the default configuration
