@@ -22,16 +22,75 @@ pub(super) fn round_rays(acc: f32) -> f32 {
     }
 }
 
-with_avx2_copy! {
 /// Remaps the cells from group `first_group` on (cell `first_group * GROUP_CELLS`, for
 /// `observability.len()` cells) from the bin values `values` (after [`add_scan`]) through
 /// `lut` into the two planes' parts.
-pub(crate) fn remap_cells | remap_cells_avx2<E: AsRef<[u32]>>(
+pub(crate) fn remap_cells<E: AsRef<[u32]>>(
     lut: &PolarLut<E>,
     values: &[f32],
     first_group: usize,
     observability: &mut [f32],
     min_observed: &mut [f32],
+) {
+    remap_groups(
+        lut,
+        values,
+        first_group,
+        observability,
+        min_observed,
+        |_, _| {},
+    );
+}
+
+/// [`remap_cells`] compiled for AVX2 ([`crate::isa`]), which also asks the CPU to fetch the
+/// table [`PREFETCH_AHEAD`] words ahead of the block it reads: the table (7.2 MB for the
+/// default configuration) is read once per scan, start to end, and the hardware's own
+/// prefetching of that stream left the remap waiting for it (on a Zen 5 VM polar mode ran
+/// about a tenth faster with the hint; `docs/performance-log.md`, "The remap's prefetch").
+/// The hint changes no value.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+pub(crate) fn remap_cells_avx2<E: AsRef<[u32]>>(
+    lut: &PolarLut<E>,
+    values: &[f32],
+    first_group: usize,
+    observability: &mut [f32],
+    min_observed: &mut [f32],
+) {
+    use core::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+    // A prefetch is a hint that never faults, whatever the address: the pointer is never
+    // read through. (Callable without `unsafe` here: its feature, SSE, is among this
+    // function's.)
+    let prefetch = |slots: &[u32], at: usize| {
+        let line = slots.as_ptr().wrapping_add(at.min(slots.len()));
+        _mm_prefetch::<_MM_HINT_T0>(line.cast());
+    };
+    remap_groups(
+        lut,
+        values,
+        first_group,
+        observability,
+        min_observed,
+        prefetch,
+    );
+}
+
+/// How far ahead of the block it reads the AVX2 remap asks for the table, in words (8 KiB;
+/// the baseline copy's `prefetch` does nothing):
+/// 1024 and 2048 did alike, 512 did not help (`docs/performance-log.md`, "The remap's
+/// prefetch").
+const PREFETCH_AHEAD: usize = 2048;
+
+/// The remap of [`remap_cells`], with `prefetch(slots, at)` called for the table lines from
+/// word `at` on, ahead of each block.
+#[inline(always)]
+fn remap_groups<E: AsRef<[u32]>>(
+    lut: &PolarLut<E>,
+    values: &[f32],
+    first_group: usize,
+    observability: &mut [f32],
+    min_observed: &mut [f32],
+    prefetch: impl Fn(&[u32], usize) + Copy,
 ) {
     let (offsets, order, slots) = lut.parts();
     let (weights, heights) = values.split_at(values.len() / 2);
@@ -59,9 +118,8 @@ pub(crate) fn remap_cells | remap_cells_avx2<E: AsRef<[u32]>>(
             places,
             slots,
         };
-        group.remap(weights, heights, obs, minh);
+        group.remap(weights, heights, obs, minh, prefetch);
     }
-}
 }
 
 /// One group of the lookup table: its blocks' offsets (one more, the end), every cell's place
@@ -81,7 +139,14 @@ impl Group<'_> {
     /// not and keeps scalar loads). The blocks' results go to the planes in the cells' order
     /// last, so that they are rounded 8 at a time.
     #[inline(always)]
-    fn remap(&self, weights: &[f32], heights: &[f32], obs: &mut [f32], minh: &mut [f32]) {
+    fn remap(
+        &self,
+        weights: &[f32],
+        heights: &[f32],
+        obs: &mut [f32],
+        minh: &mut [f32],
+        prefetch: impl Fn(&[u32], usize),
+    ) {
         // Clamping a bin to the plane keeps the gathers free of bounds checks; only a table of
         // another configuration (refused before) could hold a bin past the plane.
         let Some(last) = weights.len().min(heights.len()).checked_sub(1) else {
@@ -101,6 +166,10 @@ impl Group<'_> {
                 .slots
                 .get(ends[0] as usize..ends[1] as usize)
                 .unwrap_or(&[]);
+            // Three lines (a block's 6.3 slots of 8 words on average), some way ahead.
+            for line in 0..3 {
+                prefetch(self.slots, ends[0] as usize + PREFETCH_AHEAD + 16 * line);
+            }
             let (block, _) = block.as_chunks::<BLOCK_CELLS>();
             let mut acc = [0.0f32; BLOCK_CELLS];
             let mut low = [f32::INFINITY; BLOCK_CELLS];
