@@ -144,42 +144,6 @@ fn bands<'a, T>(mut v: &'a mut [T], n: usize, align: usize, out: &mut [&'a mut [
     n
 }
 
-/// The cells of each of `n` bands (1 to [`MAX_PARTS`]) of the remap of the `cells` cells from
-/// table group `first` on, into `out`; returns the number of bands. The bands are whole groups
-/// (the one that reaches the grid's last, partial group takes it; any after it are empty) of
-/// about equal work by
-/// [`PolarLut::work_before`]: each ends at the first group border where the work from `first`
-/// reaches its share. (Bands of equal cells were up to 1.7x apart: the cells near the sensor's
-/// row overlap more polar bins.)
-fn remap_bands<E: AsRef<[u32]>>(
-    lut: &PolarLut<E>,
-    first: usize,
-    cells: usize,
-    n: usize,
-    out: &mut [usize; MAX_PARTS],
-) -> usize {
-    let n = n.clamp(1, MAX_PARTS);
-    let end = first + cells.div_ceil(GROUP_CELLS);
-    let (start_work, end_work) = (lut.work_before(first), lut.work_before(end));
-    let total = end_work.saturating_sub(start_work);
-    let (mut at, mut left) = (first, cells);
-    for (k, size) in out.iter_mut().take(n).enumerate() {
-        if k + 1 == n {
-            *size = left;
-            break;
-        }
-        let share = start_work + total * (k as u64 + 1) / n as u64;
-        let mut stop = at;
-        while stop < end && lut.work_before(stop) < share {
-            stop += 1;
-        }
-        *size = ((stop - at) * GROUP_CELLS).min(left);
-        left -= *size;
-        at = stop;
-    }
-    n
-}
-
 /// Splits `v` into consecutive parts of `sizes` values (the last part takes what is left),
 /// into `out`.
 fn split_sized<'a, T>(mut v: &'a mut [T], sizes: &[usize], out: &mut [&'a mut [T]]) {
@@ -701,9 +665,9 @@ where
             let mut obs_bands: [&mut [f32]; MAX_PARTS] = Default::default();
             let mut min_bands: [&mut [f32]; MAX_PARTS] = Default::default();
             // Bands of whole groups of the table, of about equal work.
-            let n = (REMAP_BANDS_PER_PART * parts).min(MAX_PARTS);
+            let b = (REMAP_BANDS_PER_PART * parts).clamp(1, MAX_PARTS);
             let mut sizes = [0usize; MAX_PARTS];
-            let b = remap_bands(lut, early, obs.len(), n, &mut sizes);
+            lut.remap_bands(early, obs.len(), &mut sizes[..b]);
             split_sized(obs, &sizes[..b], &mut obs_bands);
             split_sized(minh, &sizes[..b], &mut min_bands);
             let mut remaps: [RemapTask<'_, E>; MAX_PARTS] =
@@ -736,64 +700,6 @@ where
 mod tests {
     use super::*;
     use std::vec::Vec;
-
-    #[test]
-    fn remap_bands_are_whole_groups_of_about_equal_work() {
-        let cfg = PolarConfig::default();
-        let len = PolarLut::<&[u32]>::required_len(cfg).unwrap();
-        let lut = PolarLut::build(std::vec![0u32; len], cfg).unwrap();
-        let groups = CELLS.div_ceil(GROUP_CELLS);
-        let work = |a: usize, b: usize| lut.work_before(b) - lut.work_before(a);
-        // No border between whole groups can balance closer than the heaviest group.
-        let heaviest = (0..groups).map(|g| work(g, g + 1)).max().unwrap();
-        for n in [1, 2, 3, 8, 16] {
-            for first in [0, groups / 16, groups / 8, groups - 3] {
-                let cells = CELLS - first * GROUP_CELLS;
-                let mut sizes = [0usize; MAX_PARTS];
-                let b = remap_bands(&lut, first, cells, n, &mut sizes);
-                assert_eq!(b, n);
-                assert_eq!(
-                    sizes[..b].iter().sum::<usize>(),
-                    cells,
-                    "{n} bands from {first}"
-                );
-                let mut at = first;
-                let mut works = Vec::new();
-                for (k, &size) in sizes[..b].iter().enumerate() {
-                    // Whole groups, but for the band that reaches the grid's last one.
-                    let next = at + size.div_ceil(GROUP_CELLS);
-                    let whole = size % GROUP_CELLS == 0;
-                    assert!(whole || next == groups, "band {k} of {n} from {first}");
-                    works.push(work(at, next));
-                    at = next;
-                }
-                assert_eq!(at, groups);
-                let total = work(first, groups);
-                let fair = total / n as u64;
-                for (k, &w) in works.iter().enumerate() {
-                    assert!(
-                        w.abs_diff(fair) <= heaviest + 1,
-                        "band {k} of {n} from {first}: {w} against {fair} ({heaviest})"
-                    );
-                }
-            }
-        }
-        // Bands of equal cells (the split before) were far apart: the densest of eight, after
-        // the first sixteenth, held 1.7x the work of the lightest.
-        let (first, n) = (groups / 16, 8);
-        let rest = groups - first;
-        let mut at = first;
-        let equal: Vec<u64> = (0..n)
-            .map(|k| {
-                let next = at + rest / n + usize::from(k < rest % n);
-                let w = work(at, next);
-                at = next;
-                w
-            })
-            .collect();
-        let (lo, hi) = (equal.iter().min().unwrap(), equal.iter().max().unwrap());
-        assert!(hi * 10 > lo * 15, "equal cells: {equal:?}");
-    }
 
     #[test]
     fn exact_shares_cover_every_run_once_and_balance_the_sparse_layers() {

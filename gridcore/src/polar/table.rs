@@ -81,6 +81,35 @@ impl<E: AsRef<[u32]>> PolarLut<E> {
         words + (g * GROUP_CELLS) as u64
     }
 
+    /// The cells of each of `out.len()` bands of the remap of the `cells` cells from group
+    /// `first` on, into `out` (the parallel remap's bands). The bands are whole groups (the
+    /// one that reaches the grid's last, partial group takes it; any after it are empty) of
+    /// about equal work by [`PolarLut::work_before`]: each ends at the first group border
+    /// where the work from `first` reaches its share. (Bands of equal cells were up to 1.7x
+    /// apart: the cells about the sensor's row overlap more polar bins.)
+    pub(crate) fn remap_bands(&self, first: usize, cells: usize, out: &mut [usize]) {
+        let n = out.len() as u64;
+        let end = first + cells.div_ceil(GROUP_CELLS);
+        let start_work = self.work_before(first);
+        let total = self.work_before(end).saturating_sub(start_work);
+        let (mut at, mut left) = (first, cells);
+        let last = out.len().saturating_sub(1);
+        for (k, size) in out.iter_mut().enumerate() {
+            if k == last {
+                *size = left;
+                break;
+            }
+            let share = start_work + total * (k as u64 + 1) / n;
+            let mut stop = at;
+            while stop < end && self.work_before(stop) < share {
+                stop += 1;
+            }
+            *size = ((stop - at) * GROUP_CELLS).min(left);
+            left -= *size;
+            at = stop;
+        }
+    }
+
     /// Gives back the storage.
     pub fn into_inner(self) -> E {
         self.buf

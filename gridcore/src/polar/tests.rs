@@ -287,3 +287,61 @@ fn std_and_libm_square_roots_give_the_same_bits() {
         assert_eq!(x.sqrt().to_bits(), libm::sqrtf(x).to_bits(), "sqrt({x:e})");
     }
 }
+
+#[test]
+fn remap_bands_are_whole_groups_of_about_equal_work() {
+    let cfg = PolarConfig::default();
+    let len = PolarLut::<&[u32]>::required_len(cfg).unwrap();
+    let lut = PolarLut::build(vec![0u32; len], cfg).unwrap();
+    let groups = CELLS.div_ceil(GROUP_CELLS);
+    let work = |a: usize, b: usize| lut.work_before(b) - lut.work_before(a);
+    // No border between whole groups can balance closer than the heaviest group.
+    let heaviest = (0..groups).map(|g| work(g, g + 1)).max().unwrap();
+    for n in [1, 2, 3, 8, 16] {
+        for first in [0, groups / 16, groups / 8, groups - 3] {
+            let cells = CELLS - first * GROUP_CELLS;
+            let mut sizes = [0usize; 16];
+            let b = n;
+            lut.remap_bands(first, cells, &mut sizes[..b]);
+            assert_eq!(
+                sizes[..b].iter().sum::<usize>(),
+                cells,
+                "{n} bands from {first}"
+            );
+            let mut at = first;
+            let mut works = vec::Vec::new();
+            for (k, &size) in sizes[..b].iter().enumerate() {
+                // Whole groups, but for the band that reaches the grid's last one.
+                let next = at + size.div_ceil(GROUP_CELLS);
+                let whole = size % GROUP_CELLS == 0;
+                assert!(whole || next == groups, "band {k} of {n} from {first}");
+                works.push(work(at, next));
+                at = next;
+            }
+            assert_eq!(at, groups);
+            let total = work(first, groups);
+            let fair = total / n as u64;
+            for (k, &w) in works.iter().enumerate() {
+                assert!(
+                    w.abs_diff(fair) <= heaviest + 1,
+                    "band {k} of {n} from {first}: {w} against {fair} ({heaviest})"
+                );
+            }
+        }
+    }
+    // Bands of equal cells (the split before) were far apart: the densest of eight, after
+    // the first sixteenth, held 1.7x the work of the lightest.
+    let (first, n) = (groups / 16, 8);
+    let rest = groups - first;
+    let mut at = first;
+    let equal: vec::Vec<u64> = (0..n)
+        .map(|k| {
+            let next = at + rest / n + usize::from(k < rest % n);
+            let w = work(at, next);
+            at = next;
+            w
+        })
+        .collect();
+    let (lo, hi) = (equal.iter().min().unwrap(), equal.iter().max().unwrap());
+    assert!(hi * 10 > lo * 15, "equal cells: {equal:?}");
+}
