@@ -75,10 +75,9 @@ pub(crate) fn remap_cells_avx2<E: AsRef<[u32]>>(
     );
 }
 
-/// How far ahead of the block it reads the AVX2 remap asks for the table, in words (8 KiB;
-/// the baseline copy's `prefetch` does nothing):
+/// How far ahead of the block it reads the AVX2 remap asks for the table, in words (8 KiB).
 /// 1024 and 2048 did alike, 512 did not help (`docs/performance-log.md`, "The remap's
-/// prefetch").
+/// prefetch"). The baseline copy's hint does nothing.
 const PREFETCH_AHEAD: usize = 2048;
 
 /// The remap of [`remap_cells`], with `prefetch(slots, at)` called for the table lines from
