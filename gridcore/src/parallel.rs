@@ -125,22 +125,16 @@ fn plane_len(cfg: &PolarConfig) -> usize {
     2 * cfg.bins()
 }
 
-/// Splits `v` into `n` consecutive parts of nearly equal length, each a multiple of `align`
-/// values (but the last), into `out`; returns the number of parts.
-fn bands<'a, T>(mut v: &'a mut [T], n: usize, align: usize, out: &mut [&'a mut [T]]) -> usize {
-    let n = n.clamp(1, out.len());
-    let units = v.len() / align;
-    for (k, slot) in out.iter_mut().take(n).enumerate() {
-        let len = if k + 1 == n {
-            v.len()
-        } else {
-            (units / n + usize::from(k < units % n)) * align
-        };
-        let at = len.min(v.len());
-        let (head, tail) = core::mem::take(&mut v).split_at_mut(at);
-        *slot = head;
-        v = tail;
+/// Splits `v` into `n` consecutive parts of nearly equal length (at most [`MAX_PARTS`] and
+/// `out.len()`), into `out`; returns the number of parts.
+fn bands<'a, T>(v: &'a mut [T], n: usize, out: &mut [&'a mut [T]]) -> usize {
+    let n = n.clamp(1, out.len().min(MAX_PARTS));
+    let mut sizes = [0usize; MAX_PARTS];
+    let len = v.len();
+    for (k, size) in sizes[..n].iter_mut().enumerate() {
+        *size = len / n + usize::from(k < len % n);
     }
+    split_sized(v, &sizes[..n], out);
     n
 }
 
@@ -413,7 +407,7 @@ fn merge_tasks<'a>(
     out: &mut [MergeTask<'a>],
 ) -> usize {
     let mut dsts: [&mut [f32]; MAX_PARTS] = Default::default();
-    let b = bands(dst, parts, 1, &mut dsts).min(out.len());
+    let b = bands(dst, parts, &mut dsts).min(out.len());
     let mut start = 0;
     for (task, d) in out.iter_mut().zip(dsts.iter_mut()).take(b) {
         let len = d.len();
