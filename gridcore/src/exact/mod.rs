@@ -10,7 +10,6 @@ mod walk;
 use crate::geometry::CELLS;
 use crate::points::StridedPoints;
 use order::Word;
-pub(crate) use walk::trace;
 
 /// Where a transmission count stops: the observability plane used to sum 1.0 per ray in f32,
 /// which stops at 2^24 (2^24 + 1 rounds to 2^24); counted in integers, a count is that sum.
@@ -155,28 +154,118 @@ fn cast | cast_avx2<W: Word>(rays: &[[W; 3]], obs: &mut [f32], minh: &mut [f32],
         return;
     };
     let xyz = |r: &[W; 3]| r.map(|v| f32::from_bits(v.to_u32()));
-    // Heights relative to the sensor (offset 0, the default) skip the addition.
-    if offset == 0.0 {
-        for [x, y, z] in rays.iter().map(xyz) {
-            ray::<true>(x, y, z, obs, minh, offset);
-        }
-    } else {
-        for [x, y, z] in rays.iter().map(xyz) {
-            ray::<false>(x, y, z, obs, minh, offset);
+    for chunk in rays.chunks(Batch::LEN) {
+        let batch = Batch::new(chunk.iter().map(xyz));
+        // Heights relative to the sensor (offset 0, the default) skip the addition.
+        if offset == 0.0 {
+            batch.cast::<true>(obs, minh, offset);
+        } else {
+            batch.cast::<false>(obs, minh, offset);
         }
     }
 }
 }
 
-/// Adds the ray from the sensor to `(x, y, z)`: one transmission and its lowest height in every
-/// cell it passes. `ZERO_OFFSET` where `offset` is 0.0: then the height is `z * t` rounded to
-/// f32, without adding the offset, and the same bits. (`offset + p` differs from `p` only
-/// for `p = -0.0`, which does not occur: `z + 0.0` is never -0.0, and going down, the parameter
-/// is a cell's exit, above 0, whose product with an f32 is never too small for an f64.)
-#[inline(always)]
+/// Up to [`Batch::LEN`] rays, set up together and cast down first.
+///
+/// Set up one by one, each ray's set-up (three divisions and the casts to columns and rows)
+/// was a chain of latencies that stood between the end of one walk (a mispredicted loop exit)
+/// and the start of the next; set up beforehand for a batch, they are computed in vectors and
+/// the walks follow each other. The rays down go first, then the others: which of the two
+/// traversals a ray takes is then not a branch per ray (the order of the rays does not change
+/// the planes: whole counts and minima). `docs/performance-log.md`, "Exact mode's rays set
+/// up in batches".
+struct Batch {
+    set_up: walk::Rays,
+    z: [f32; Batch::LEN],
+    /// The indices of the rays down, then the others'.
+    order: [u8; Batch::LEN],
+    down: usize,
+    len: usize,
+}
+
+impl Batch {
+    const LEN: usize = walk::Rays::LEN;
+
+    /// The batch of the points `xyz` (at most [`Batch::LEN`]; those beyond are left out).
+    #[inline(always)]
+    fn new(xyz: impl Iterator<Item = [f32; 3]>) -> Self {
+        let mut xy = [[0.0f32; 2]; Self::LEN];
+        let mut z = [0.0f32; Self::LEN];
+        let mut len = 0;
+        for ((p, h), [x, y, zp]) in xy.iter_mut().zip(&mut z).zip(xyz) {
+            (*p, *h) = ([x, y], zp);
+            len += 1;
+        }
+        let mut order = [0u8; Self::LEN];
+        let (mut down, mut other) = (0usize, 0usize);
+        let mut others = [0u8; Self::LEN];
+        for (k, h) in (0u8..).zip(&z[..len]) {
+            // `z + 0.0 < 0.0` in f64, the test of the traversal down.
+            if *h < 0.0 {
+                order[down] = k;
+                down += 1;
+            } else {
+                others[other] = k;
+                other += 1;
+            }
+        }
+        if let Some(rest) = order.get_mut(down..down + other) {
+            rest.copy_from_slice(&others[..other]);
+        }
+        Self {
+            set_up: walk::Rays::new(&xy[..len]),
+            z,
+            order,
+            down,
+            len,
+        }
+    }
+
+    /// Adds the rays to the planes (see [`ray`]).
+    #[inline(always)]
+    fn cast<const ZERO_OFFSET: bool>(&self, obs: &mut [f32], minh: &mut [f32], offset: f64) {
+        let (downs, others) = self.order[..self.len].split_at(self.down);
+        for &k in downs {
+            let k = usize::from(k);
+            add_ray::<ZERO_OFFSET, true>(&self.set_up.get(k), self.z[k], obs, minh, offset);
+        }
+        for &k in others {
+            let k = usize::from(k);
+            add_ray::<ZERO_OFFSET, false>(&self.set_up.get(k), self.z[k], obs, minh, offset);
+        }
+    }
+}
+
+/// Adds the ray from the sensor to `(x, y, z)` alone (the batches of [`cast`] give the same
+/// bits).
+#[cfg(test)]
 fn ray<const ZERO_OFFSET: bool>(
     x: f32,
     y: f32,
+    z: f32,
+    obs: &mut [f32],
+    minh: &mut [f32],
+    offset: f64,
+) {
+    let r = walk::prepare(x, y);
+    if z < 0.0 {
+        add_ray::<ZERO_OFFSET, true>(&r, z, obs, minh, offset);
+    } else {
+        add_ray::<ZERO_OFFSET, false>(&r, z, obs, minh, offset);
+    }
+}
+
+/// Adds the ray `r` to a point at height `z`: one transmission and its lowest height in every
+/// cell it passes. `DOWN` where `z < 0`: then a cell's lowest height is at its exit, else at
+/// its entry (one traversal per case, so that neither tests the sign per cell).
+/// `ZERO_OFFSET` where `offset` is 0.0: then the height is `z * t` rounded to f32, without
+/// adding the offset, and the same bits. (`offset + p` differs from `p` only for `p = -0.0`,
+/// which does not occur: `z + 0.0` is never -0.0, and going down, the parameter is a cell's
+/// exit, above 0, whose product with an f32 is never too small for an f64.)
+#[inline(always)]
+fn add_ray<const ZERO_OFFSET: bool, const DOWN: bool>(
+    r: &walk::Ray,
     z: f32,
     obs: &mut [f32],
     minh: &mut [f32],
@@ -193,12 +282,10 @@ fn ray<const ZERO_OFFSET: bool>(
             *m = if h < kept { h } else { kept };
         }
     };
-    // The lowest height in a cell: at its exit going down, at its entry otherwise (one
-    // traversal per case, so that neither tests the sign per cell).
-    if zf < 0.0 {
-        trace(x, y, |i, _, t_exit| add(i, t_exit));
+    if DOWN {
+        walk::walk(r, |i, _, t_exit| add(i, t_exit));
     } else {
-        trace(x, y, |i, t_entry, _| add(i, t_entry));
+        walk::walk(r, |i, t_entry, _| add(i, t_entry));
     }
 }
 

@@ -43,60 +43,135 @@ fn max(a: f64, b: f64) -> f64 {
     }
 }
 
+/// [`prepare`], then [`walk`]: one ray alone.
+#[cfg(test)]
+fn trace(px: f32, py: f32, visit: impl FnMut(usize, f64, f64)) {
+    walk(&prepare(px, py), visit);
+}
+
+/// A ray's walk set up by [`prepare`] for [`walk`]: the first border parameters and their
+/// deltas along the columns and the rows, the directions (+1 or -1) and the point's column and
+/// row (clamped to one past either edge).
+#[derive(Clone, Copy)]
+pub(crate) struct Ray {
+    t_max: [f64; 2],
+    t_delta: [f64; 2],
+    step: [i32; 2],
+    end: [i32; 2],
+}
+
+/// The set-up of the walk of the ray to `(px, py)` (finite): no branch, so that a loop over
+/// many rays computes them in vectors ([`Rays`]).
+#[inline(always)]
+pub(crate) fn prepare(px: f32, py: f32) -> Ray {
+    let (u0, v0) = origin();
+    let (u1, v1) = grid_coords(f64::from(px), f64::from(py));
+    // Only used to stop stepping past the point's row / column, which lie in the grid or
+    // beyond its edge: clamped to one past either edge, which changes no comparison with a
+    // column or row of the grid.
+    let end = [floor_within(u1, COLS), floor_within(v1, ROWS)];
+    let (t_col, d_col, s_col) = axis(u0, u1, SENSOR_CELL.col);
+    let (t_row, d_row, s_row) = axis(v0, v1, SENSOR_CELL.row);
+    Ray {
+        t_max: [t_col, t_row],
+        t_delta: [d_col, d_row],
+        step: [s_col, s_row],
+        end,
+    }
+}
+
+/// Along one axis, from `a0` in cell `cell` to `a1`: the parameter of the first border, the
+/// parameter's delta per cell and the direction. Infinite parameters along an axis the ray
+/// does not move on.
+#[inline(always)]
+fn axis(a0: f64, a1: f64, cell: usize) -> (f64, f64, i32) {
+    let d = a1 - a0;
+    let up = d > 0.0;
+    let border = if up { cell + 1 } else { cell } as f64;
+    let t = (border - a0) / d;
+    // 1 / |0| is +inf already; the border's parameter needs the select (-inf or NaN else).
+    let t = if d == 0.0 { f64::INFINITY } else { t };
+    (t, 1.0 / d.abs(), if up { 1 } else { -1 })
+}
+
+/// The set-ups of up to [`Rays::LEN`] rays, field by field (so that the loop that computes
+/// them is compiled to vectors).
+pub(crate) struct Rays {
+    t_max: [[f64; 2]; Rays::LEN],
+    t_delta: [[f64; 2]; Rays::LEN],
+    step: [[i32; 2]; Rays::LEN],
+    end: [[i32; 2]; Rays::LEN],
+}
+
+impl Rays {
+    /// Rays set up at a time.
+    pub(crate) const LEN: usize = 32;
+
+    /// The set-ups of the rays to the points `xy` (finite; the first [`Rays::LEN`], and the
+    /// rest of the batch set up for the sensor's origin).
+    #[inline(always)]
+    pub(crate) fn new(xy: &[[f32; 2]]) -> Self {
+        let mut x = [0.0f32; Self::LEN];
+        let mut y = [0.0f32; Self::LEN];
+        for ((p, x), y) in xy.iter().zip(&mut x).zip(&mut y) {
+            (*x, *y) = (p[0], p[1]);
+        }
+        let mut r = Self {
+            t_max: [[0.0; 2]; Self::LEN],
+            t_delta: [[0.0; 2]; Self::LEN],
+            step: [[0; 2]; Self::LEN],
+            end: [[0; 2]; Self::LEN],
+        };
+        for k in 0..Self::LEN {
+            let p = prepare(x[k], y[k]);
+            r.t_max[k] = p.t_max;
+            r.t_delta[k] = p.t_delta;
+            r.step[k] = p.step;
+            r.end[k] = p.end;
+        }
+        r
+    }
+
+    /// The set-up of ray `k`.
+    #[inline(always)]
+    pub(crate) fn get(&self, k: usize) -> Ray {
+        let k = k.min(Self::LEN - 1);
+        Ray {
+            t_max: self.t_max[k],
+            t_delta: self.t_delta[k],
+            step: self.step[k],
+            end: self.end[k],
+        }
+    }
+}
+
 /// Calls `visit(index, t_entry, t_exit)` for every cell the xy projection of the ray from the
-/// sensor origin to `(px, py)` transmits through, in order from the sensor outwards. `t` is the
-/// ray parameter in `[0, 1]` (0 at the sensor, 1 at the point). The cell holding the point is
-/// not visited; a ray whose point is outside the grid is followed to the grid border.
+/// sensor origin to the point that `r` was [set up](prepare) for transmits through, in order
+/// from the sensor outwards. `t` is the ray parameter in `[0, 1]` (0 at the sensor, 1 at the
+/// point). The cell holding the point is not visited (so a point in the sensor's cell, or with
+/// no xy extent, crosses none: no step is left on either axis); a ray whose point is outside
+/// the grid is followed to the grid border.
 ///
 /// The border parameters are never NaN (positive, or infinite along an axis the ray does not
 /// move on), so plain comparisons give their minimum and maximum.
 #[inline(always)]
-pub(crate) fn trace(px: f32, py: f32, mut visit: impl FnMut(usize, f64, f64)) {
-    let (u0, v0) = origin();
-    let (u1, v1) = grid_coords(f64::from(px), f64::from(py));
-    let du = u1 - u0;
-    let dv = v1 - v0;
-    // Callers pass finite points only; no xy extent means no cell is crossed.
-    if du == 0.0 && dv == 0.0 {
-        return;
-    }
-    // Only used to stop stepping past the point's row / column, which lie in the grid or
-    // beyond its edge: clamped to one past either edge, which changes no comparison with a
-    // column or row of the grid.
-    let end_col = floor_within(u1, COLS);
-    let end_row = floor_within(v1, ROWS);
-
+pub(crate) fn walk(r: &Ray, mut visit: impl FnMut(usize, f64, f64)) {
+    let Ray {
+        t_max: [mut t_max_col, mut t_max_row],
+        t_delta: [t_delta_col, t_delta_row],
+        step: [step_col, step_row],
+        end: [end_col, end_row],
+    } = *r;
+    let (end_col, end_row) = (i64::from(end_col), i64::from(end_row));
+    let (step_col, step_row) = (i64::from(step_col), i64::from(step_row));
+    let step_col_index = step_col as isize;
+    let step_row_index = step_row as isize * COLS as isize;
     let mut col = SENSOR_CELL.col as i64;
     let mut row = SENSOR_CELL.row as i64;
-    let step_col: i64 = if du > 0.0 { 1 } else { -1 };
-    let step_row: i64 = if dv > 0.0 { 1 } else { -1 };
-    let step_col_index: isize = if du > 0.0 { 1 } else { -1 };
-    let step_row_index: isize = if dv > 0.0 {
-        COLS as isize
-    } else {
-        -(COLS as isize)
-    };
-    let (mut t_max_col, t_delta_col) = if du == 0.0 {
-        (f64::INFINITY, f64::INFINITY)
-    } else {
-        let border = if du > 0.0 {
-            (col + 1) as f64
-        } else {
-            col as f64
-        };
-        ((border - u0) / du, 1.0 / du.abs())
-    };
-    let (mut t_max_row, t_delta_row) = if dv == 0.0 {
-        (f64::INFINITY, f64::INFINITY)
-    } else {
-        let border = if dv > 0.0 {
-            (row + 1) as f64
-        } else {
-            row as f64
-        };
-        ((border - v0) / dv, 1.0 / dv.abs())
-    };
-
+    // Within -1..=COLS and -1..=ROWS already.
+    let (stop_col, stop_row) = (end_col, end_row);
+    let cols_left = stop_col.abs_diff(col);
+    let rows_left = stop_row.abs_diff(row);
     let mut index = SENSOR_CELL.linear();
     let mut t_entry = 0.0f64;
 
@@ -113,10 +188,6 @@ pub(crate) fn trace(px: f32, py: f32, mut visit: impl FnMut(usize, f64, f64)) {
     // the border just crossed: the entry is never above either border parameter (they only
     // grow, and a step takes the smaller), so the larger of the crossed ones is the one
     // crossed last.
-    let stop_col = end_col.clamp(-1, COLS as i64);
-    let stop_row = end_row.clamp(-1, ROWS as i64);
-    let cols_left = stop_col.abs_diff(col);
-    let rows_left = stop_row.abs_diff(row);
     let (mut n_col, mut n_row) = (cols_left, rows_left);
     if (n_col != 0) & (n_row != 0) {
         // The compiled loop steps along its first axis in fewer instructions than along its
@@ -176,12 +247,12 @@ pub(crate) fn trace(px: f32, py: f32, mut visit: impl FnMut(usize, f64, f64)) {
 /// `floor(x)` clamped to `-1..=len` (`x` finite), without libm's floor: for the clamped value,
 /// a cast where it is not negative.
 #[inline(always)]
-fn floor_within(x: f64, len: usize) -> i64 {
+fn floor_within(x: f64, len: usize) -> i32 {
     let c = x.clamp(-1.0, len as f64);
     if c < 0.0 {
         -1
     } else {
-        c as i64
+        c as i32
     }
 }
 
