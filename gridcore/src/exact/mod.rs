@@ -1,6 +1,7 @@
 //! Exact mode's dense layers: every ray traversed cell by cell in the cartesian grid
 //! (Amanatides-Woo, [`walk`]), the points taken in azimuth order ([`order`]) so that
 //! neighbouring rays, which cross many of the same cells, follow each other.
+//! The rays are set up and cast in batches ([`Batch`]).
 //!
 //! The sparse layers are not here: both modes bin them alike (`crate::sparse`).
 
