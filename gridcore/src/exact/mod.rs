@@ -223,7 +223,7 @@ impl Batch {
         }
     }
 
-    /// Adds the rays to the planes (see [`ray`]).
+    /// Adds the rays to the planes (see [`add_ray`]).
     #[inline(always)]
     fn cast<const ZERO_OFFSET: bool>(&self, obs: &mut [f32], minh: &mut [f32], offset: f64) {
         let (downs, others) = self.order[..self.len].split_at(self.down);

@@ -256,7 +256,7 @@ fn floor_within(x: f64, len: usize) -> i32 {
     }
 }
 
-/// The state of [`trace`]'s fast loop, along a first and a second axis (the columns and the
+/// The state of [`walk`]'s fast loop, along a first and a second axis (the columns and the
 /// rows, or the rows and the columns): the cell, the last border's parameter, the next
 /// borders' parameters and the steps left to the stops.
 #[derive(Clone, Copy)]
@@ -267,7 +267,7 @@ struct Fast {
     n: [u64; 2],
 }
 
-/// [`trace`]'s fast loop (see there), `delta` and `step` along the axes of `f`.
+/// [`walk`]'s fast loop (see there), `delta` and `step` along the axes of `f`.
 #[inline(always)]
 fn fast_loop(
     f: &mut Fast,
