@@ -401,9 +401,10 @@ mod tests {
     #[test]
     fn only_the_last_exit_may_reach_the_point() {
         // What the fast loop's unclamped exits rest on (see `fast_loop`): before the last
-        // cell a ray crosses, every exit is below 1, and the last one is at most 1. Rays to
-        // points on cell borders (as near as f32 gets) and a few ulps either side, in every
-        // direction, near and far, some beyond the grid's edge.
+        // cell a ray crosses, every exit is below 1, and the last one is at most 1. And, as
+        // the step rule has it, no cell's entry is below the one before. Rays to points on
+        // cell borders (as near as f32 gets) and a few ulps either side, in every direction,
+        // near and far, some beyond the grid's edge.
         let mut rays = 0usize;
         for k in 0..4000u32 {
             let a = k as f32 * 0.7713 + 0.001;
@@ -417,8 +418,11 @@ mod tests {
                 for (x, y) in [(nudge(x_border), y0), (x0, nudge(y_border))] {
                     let mut exits = [0.0f64; 2048];
                     let mut n = 0;
+                    let mut entry = 0.0f64;
                     trace(x, y, |_, t0, t1| {
                         assert!(t0 <= t1, "entry {t0} after exit {t1} ({x}, {y})");
+                        assert!(t0 >= entry, "entry {t0} below the one before ({x}, {y})");
+                        entry = t0;
                         exits[n] = t1;
                         n += 1;
                     });
