@@ -179,54 +179,50 @@ fn cast | cast_avx2<W: Word>(rays: &[[W; 3]], obs: &mut [f32], minh: &mut [f32],
 struct Batch {
     set_up: walk::Rays,
     z: [f32; Batch::LEN],
-    /// The indices of the rays down, then the others'.
+    /// The indices of the rays down from the front (`..down`), of the others from the back
+    /// (`up..`).
     order: [u8; Batch::LEN],
     down: usize,
-    len: usize,
+    up: usize,
 }
 
 impl Batch {
     const LEN: usize = walk::Rays::LEN;
 
-    /// The batch of the points `xyz` (at most [`Batch::LEN`]; those beyond are left out).
+    /// The batch of the points `xyz` (at most [`Batch::LEN`]; those beyond are left out; the
+    /// rest of the batch is set up for the sensor's origin and not cast).
     #[inline(always)]
     fn new(xyz: impl Iterator<Item = [f32; 3]>) -> Self {
-        let mut xy = [[0.0f32; 2]; Self::LEN];
+        let mut x = [0.0f32; Self::LEN];
+        let mut y = [0.0f32; Self::LEN];
         let mut z = [0.0f32; Self::LEN];
-        let mut len = 0;
-        for ((p, h), [x, y, zp]) in xy.iter_mut().zip(&mut z).zip(xyz) {
-            (*p, *h) = ([x, y], zp);
-            len += 1;
-        }
         let mut order = [0u8; Self::LEN];
-        let (mut down, mut other) = (0usize, 0usize);
-        let mut others = [0u8; Self::LEN];
-        for (k, h) in (0u8..).zip(&z[..len]) {
+        let (mut down, mut up) = (0usize, Self::LEN);
+        let points = (0u8..).zip(xyz).zip(x.iter_mut().zip(&mut y).zip(&mut z));
+        for ((k, [px, py, pz]), ((x, y), h)) in points {
+            (*x, *y, *h) = (px, py, pz);
             // `z + 0.0 < 0.0` in f64, the test of the traversal down.
-            if *h < 0.0 {
+            if pz < 0.0 {
                 order[down] = k;
                 down += 1;
             } else {
-                others[other] = k;
-                other += 1;
+                up -= 1;
+                order[up] = k;
             }
         }
-        if let Some(rest) = order.get_mut(down..down + other) {
-            rest.copy_from_slice(&others[..other]);
-        }
         Self {
-            set_up: walk::Rays::new(&xy[..len]),
+            set_up: walk::Rays::new(&x, &y),
             z,
             order,
             down,
-            len,
+            up,
         }
     }
 
     /// Adds the rays to the planes (see [`add_ray`]).
     #[inline(always)]
     fn cast<const ZERO_OFFSET: bool>(&self, obs: &mut [f32], minh: &mut [f32], offset: f64) {
-        let (downs, others) = self.order[..self.len].split_at(self.down);
+        let (downs, others) = (&self.order[..self.down], &self.order[self.up..]);
         for &k in downs {
             let k = usize::from(k);
             add_ray::<ZERO_OFFSET, true>(&self.set_up.get(k), self.z[k], obs, minh, offset);

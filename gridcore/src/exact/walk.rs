@@ -107,15 +107,9 @@ impl Rays {
     /// Rays set up at a time.
     pub(crate) const LEN: usize = 32;
 
-    /// The set-ups of the rays to the points `xy` (finite; the first [`Rays::LEN`], and the
-    /// rest of the batch set up for the sensor's origin).
+    /// The set-ups of the rays to the points `(x[k], y[k])` (finite).
     #[inline(always)]
-    pub(crate) fn new(xy: &[[f32; 2]]) -> Self {
-        let mut x = [0.0f32; Self::LEN];
-        let mut y = [0.0f32; Self::LEN];
-        for ((p, x), y) in xy.iter().zip(&mut x).zip(&mut y) {
-            (*x, *y) = (p[0], p[1]);
-        }
+    pub(crate) fn new(x: &[f32; Self::LEN], y: &[f32; Self::LEN]) -> Self {
         let mut r = Self {
             t_max: [[0.0; 2]; Self::LEN],
             t_delta: [[0.0; 2]; Self::LEN],
@@ -162,14 +156,13 @@ pub(crate) fn walk(r: &Ray, mut visit: impl FnMut(usize, f64, f64)) {
         step: [step_col, step_row],
         end: [end_col, end_row],
     } = *r;
-    let (end_col, end_row) = (i64::from(end_col), i64::from(end_row));
+    // The stops: the point's column and row, within -1..=COLS and -1..=ROWS already.
+    let (stop_col, stop_row) = (i64::from(end_col), i64::from(end_row));
     let (step_col, step_row) = (i64::from(step_col), i64::from(step_row));
     let step_col_index = step_col as isize;
     let step_row_index = step_row as isize * COLS as isize;
     let mut col = SENSOR_CELL.col as i64;
     let mut row = SENSOR_CELL.row as i64;
-    // Within -1..=COLS and -1..=ROWS already.
-    let (stop_col, stop_row) = (end_col, end_row);
     let cols_left = stop_col.abs_diff(col);
     let rows_left = stop_row.abs_diff(row);
     let mut index = SENSOR_CELL.linear();
@@ -226,7 +219,7 @@ pub(crate) fn walk(r: &Ray, mut visit: impl FnMut(usize, f64, f64)) {
     // overshooting the point's cell and bounds it): from the point's row only column steps are
     // left, up to its column (its cell, not visited) or out of the grid; from its column only
     // row steps, whatever the border parameters' order (which then only gives the exit).
-    if row == end_row {
+    if row == stop_row {
         for _ in 0..stop_col.abs_diff(col) {
             visit(index, t_entry, min(min(t_max_col, t_max_row), 1.0));
             index = index.wrapping_add_signed(step_col_index);
@@ -234,7 +227,7 @@ pub(crate) fn walk(r: &Ray, mut visit: impl FnMut(usize, f64, f64)) {
             t_max_col += t_delta_col;
         }
     } else {
-        debug_assert!(col == end_col, "stopped in the row or column");
+        debug_assert!(col == stop_col, "stopped in the row or column");
         for _ in 0..stop_row.abs_diff(row) {
             visit(index, t_entry, min(min(t_max_col, t_max_row), 1.0));
             index = index.wrapping_add_signed(step_row_index);
