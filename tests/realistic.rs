@@ -222,11 +222,44 @@ fn rayon_parts_equal_the_single_threaded_call_on_a_simulated_scan() {
     }
 }
 
+/// `n` points (KITTI layout) in runs of 37 to nearly the same azimuth (a few 1e-5 rad apart),
+/// at 2 to 41.6 m (some beyond the grid's edge), going down, level and up: along the axes, on
+/// the diagonals and between them; and a run of points in fives at one place each, whose
+/// rays pass exactly through many cell corners (found by search: the sensor is not at a cell
+/// centre to the last bit, so the diagonals miss the corners).
+fn bundles(n: usize) -> Vec<u8> {
+    let directions = [0.0f64, 45.0, 30.0, 90.0, -135.0, 180.0, 12.5, -60.0];
+    let corners = [
+        (30.0f32, -30.0f32),
+        (-13.0, 39.0),
+        (-25.0, 5.0),
+        (-8.0, -24.0),
+    ];
+    let mut bytes = Vec::new();
+    for k in 0..n {
+        let run = (k / 37) % (directions.len() + 1);
+        let (x, y) = match directions.get(run) {
+            Some(degrees) => {
+                let r = 2.0 + (k % 37) as f64 * 1.1;
+                let a = degrees.to_radians() + (k % 5) as f64 * 1e-5 * f64::from(k % 3 != 0);
+                ((r * a.cos()) as f32, (r * a.sin()) as f32)
+            }
+            None => corners[(k % 37 / 5) % corners.len()],
+        };
+        let z = [-1.5f32, 0.7, -0.0, 0.0, -3.0e-3, 2.0][k % 6];
+        for v in [x, y, z, 0.5] {
+            bytes.extend_from_slice(&v.to_ne_bytes());
+        }
+    }
+    bytes
+}
+
 /// gridcore's AVX2 copy of both modes (what semgrid's mapper and the C ABI run on a CPU with
 /// AVX2) gives the baseline code's five layers bit for bit, scan after scan in one mapper
 /// each (so the reset of the previous scan's cells is compared too): on simulated scans, the
-/// shared real scans, and a scan of awkward points (non-finite, outside the grid, at the
-/// origin, -0.0 intensities, on cell borders).
+/// shared real scans, a scan of awkward points (non-finite, outside the grid, at the
+/// origin, -0.0 intensities, on cell borders) and scans of rays in bundles; exact mode also
+/// with a height offset.
 #[cfg(target_arch = "x86_64")]
 #[test]
 fn the_avx2_copy_gives_the_baseline_bits() {
@@ -286,6 +319,42 @@ fn the_avx2_copy_gives_the_baseline_bits() {
         }
     }
     scans.push(("awkward points".into(), awkward));
+    // Exact mode's AVX2 copy walks neighbouring rays side by side while they cross the same
+    // cells: bundles of them, some lengths ending a group part-filled.
+    for n in [602, 751, 1000] {
+        scans.push((format!("{n} points in bundles"), bundles(n)));
+    }
+    // Groups of two, three and four rays with nothing else in the scan (the lanes beyond a
+    // group's rays must not count), and four rays to one point through many cell corners.
+    let (a, b, c) = ((10.0, 3.0, -1.5), (10.01, 3.0, -1.4), (10.02, 3.01, -1.6));
+    let corner = |z: f32| (30.0f32, -30.0f32, z);
+    for (name, points) in [
+        ("two rays", vec![a, b]),
+        ("three rays", vec![a, b, c]),
+        (
+            "six rays",
+            vec![
+                a,
+                b,
+                c,
+                (-8.0, -24.0, -1.0),
+                (-8.0, -24.0, 1.0),
+                (-8.0, -24.0, -2.0),
+            ],
+        ),
+        (
+            "four rays through corners",
+            [-1.5, -1.0, 0.5, 2.0].map(corner).to_vec(),
+        ),
+    ] {
+        let mut bytes = Vec::new();
+        for (x, y, z) in points {
+            for v in [x, y, z, 0.5] {
+                bytes.extend_from_slice(&v.to_ne_bytes());
+            }
+        }
+        scans.push((name.into(), bytes));
+    }
     let mut real = shared_kitti_scans().unwrap_or_else(|| {
         shared_missing("kitti-velodyne-unlabelled-6frames");
         Vec::new()
@@ -299,10 +368,15 @@ fn the_avx2_copy_gives_the_baseline_bits() {
         scans.push((p.display().to_string(), bytes));
     }
     scans.push(("simulated scan 0 again".into(), scans[0].1.clone()));
-    for mode in [Mode::Polar, Mode::Exact] {
+    let offset = MapperConfig::default().with_height_offset(1.73);
+    for (mode, config) in [
+        (Mode::Polar, MapperConfig::default()),
+        (Mode::Exact, MapperConfig::default()),
+        (Mode::Exact, offset),
+    ] {
         let owned = || match mode {
-            Mode::Polar => gridcore::OwnedMapper::with_lut(MapperConfig::default(), lut()),
-            Mode::Exact => gridcore::OwnedMapper::new(Mode::Exact, MapperConfig::default()),
+            Mode::Polar => gridcore::OwnedMapper::with_lut(config, lut()),
+            Mode::Exact => gridcore::OwnedMapper::new(Mode::Exact, config),
         };
         let (mut base, mut avx2) = (owned().unwrap(), owned().unwrap());
         for (name, bytes) in &scans {
@@ -310,7 +384,8 @@ fn the_avx2_copy_gives_the_baseline_bits() {
             let want = base.compute(&points).unwrap();
             // SAFETY: the CPU has every target feature of the copy (checked above).
             let got = unsafe { avx2.compute_avx2(&points) }.unwrap();
-            assert_eq!(got, want, "{mode:?}, {name}: statistics");
+            let offset = config.height_offset_m;
+            assert_eq!(got, want, "{mode:?}, offset {offset}, {name}: statistics");
             let (a, b) = (base.layers(), avx2.layers());
             let differ = a
                 .as_slice()
@@ -318,7 +393,10 @@ fn the_avx2_copy_gives_the_baseline_bits() {
                 .zip(b.as_slice())
                 .filter(|(x, y)| x.to_bits() != y.to_bits())
                 .count();
-            assert_eq!(differ, 0, "{mode:?}, {name}: {differ} values differ");
+            assert_eq!(
+                differ, 0,
+                "{mode:?}, offset {offset}, {name}: {differ} values differ"
+            );
         }
     }
 }

@@ -5,6 +5,8 @@
 //!
 //! The sparse layers are not here: both modes bin them alike (`crate::sparse`).
 
+#[cfg(target_arch = "x86_64")]
+mod group;
 pub(crate) mod order;
 mod walk;
 
@@ -57,7 +59,7 @@ macro_rules! exact_passes {
         /// between two saturations of the counts; returns how many leading values of `space` it
         /// wrote.
         ///
-        /// The rays go in blocks of at most [`order::capacity`]`(CELLS)` points (165,801), each
+        /// The rays go in blocks of at most [`order::capacity`]`(CELLS)` points (145,321), each
         /// sorted by azimuth into `space` first ([`order`]): the views' points in order, as many
         /// whole views (or pieces of one) as fit.
         ///
@@ -142,13 +144,12 @@ exact_passes! {
     fn exact_rays_avx2, exact_rays_in_passes_avx2(by_azimuth_avx2, cast_avx2)
 }
 
-with_avx2_copy! {
 /// Adds the rays to the points of `rays` (x, y, z, as bits) to the planes. Not inlined:
 /// inlined where the planes' length is a constant (the mapper's split storage), the walk
 /// compiled to other registers and addressing, and ran slower
 /// (`docs/performance-log.md`, "Exact mode's cast, not inlined").
 #[inline(never)]
-fn cast | cast_avx2<W: Word>(rays: &[[W; 3]], obs: &mut [f32], minh: &mut [f32], offset: f64) {
+fn cast<W: Word>(rays: &[[W; 3]], obs: &mut [f32], minh: &mut [f32], offset: f64) {
     // One length for both, so that one bounds check per cell covers both.
     let n = obs.len().min(minh.len());
     let (Some(obs), Some(minh)) = (obs.get_mut(..n), minh.get_mut(..n)) else {
@@ -165,6 +166,26 @@ fn cast | cast_avx2<W: Word>(rays: &[[W; 3]], obs: &mut [f32], minh: &mut [f32],
         }
     }
 }
+
+/// [`cast`] compiled for AVX2 ([`crate::isa`]), with the rays cast in groups of neighbours
+/// side by side in vectors ([`group`]): the same planes.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+#[inline(never)]
+fn cast_avx2<W: Word>(rays: &[[W; 3]], obs: &mut [f32], minh: &mut [f32], offset: f64) {
+    let n = obs.len().min(minh.len());
+    let (Some(obs), Some(minh)) = (obs.get_mut(..n), minh.get_mut(..n)) else {
+        return;
+    };
+    let xyz = |r: &[W; 3]| r.map(|v| f32::from_bits(v.to_u32()));
+    for chunk in rays.chunks(Batch::LEN) {
+        let batch = group::Batch::new(chunk.iter().map(xyz));
+        if offset == 0.0 {
+            batch.cast::<true>(obs, minh, offset);
+        } else {
+            batch.cast::<false>(obs, minh, offset);
+        }
+    }
 }
 
 /// Up to [`Batch::LEN`] rays, set up together and cast down first.
@@ -268,6 +289,19 @@ fn add_ray<const ZERO_OFFSET: bool, const DOWN: bool>(
     minh: &mut [f32],
     offset: f64,
 ) {
+    add_ray_from::<ZERO_OFFSET, DOWN>(r, r.start(), z, obs, minh, offset);
+}
+
+/// [`add_ray`] from the state `s` of the ray's walk on.
+#[inline(always)]
+fn add_ray_from<const ZERO_OFFSET: bool, const DOWN: bool>(
+    r: &walk::Ray,
+    s: walk::State,
+    z: f32,
+    obs: &mut [f32],
+    minh: &mut [f32],
+    offset: f64,
+) {
     let zf = f64::from(z) + 0.0;
     let mut add = move |i: usize, t: f64| {
         let p = zf * t;
@@ -280,9 +314,9 @@ fn add_ray<const ZERO_OFFSET: bool, const DOWN: bool>(
         }
     };
     if DOWN {
-        walk::walk(r, |i, _, t_exit| add(i, t_exit));
+        walk::walk_from(r, s, |i, _, t_exit| add(i, t_exit));
     } else {
-        walk::walk(r, |i, t_entry, _| add(i, t_entry));
+        walk::walk_from(r, s, |i, t_entry, _| add(i, t_entry));
     }
 }
 

@@ -14,10 +14,13 @@
 use crate::geometry::floor_f32;
 use crate::points::{PointChunk, StridedPoints, CHUNK};
 
-/// Sectors of azimuth: 0.088 degrees wide on average, 0.11 at most (see [`sector`]); the rays
-/// of one sector are close to parallel. (Fewer sectors ran slower, more no faster:
-/// `docs/performance-log.md`, "Exact mode's sectors".)
-pub(crate) const SECTORS: usize = 4096;
+/// Sectors of azimuth: 0.0055 degrees wide on average, 0.0070 at most (see [`sector`]); the
+/// rays of one sector are close to parallel, and the AVX2 copy walks neighbours side by side
+/// for as long as they cross the same cells (`group`), which the narrower the sectors, the
+/// longer they do. (With the rays cast one by one, 1,024 sectors took about 3 % longer than
+/// 4,096, and 16,384 or 65,536 no less; with the groups 65,536 took 4-6 % less than 4,096:
+/// `docs/performance-log.md`, "Exact mode's sectors", "Exact mode's rays in groups".)
+pub(crate) const SECTORS: usize = 65536;
 
 /// A 32-bit word of the space the sort writes into: the mapper's `u32` scratch or `f32`
 /// planes. The sort stores counts and the points' coordinates as bits.

@@ -54,10 +54,10 @@ fn trace(px: f32, py: f32, visit: impl FnMut(usize, f64, f64)) {
 /// row (clamped to one past either edge).
 #[derive(Clone, Copy)]
 pub(crate) struct Ray {
-    t_max: [f64; 2],
-    t_delta: [f64; 2],
-    step: [i32; 2],
-    end: [i32; 2],
+    pub(crate) t_max: [f64; 2],
+    pub(crate) t_delta: [f64; 2],
+    pub(crate) step: [i32; 2],
+    pub(crate) end: [i32; 2],
 }
 
 /// The set-up of the walk of the ray to `(px, py)` (finite): no branch, so that a loop over
@@ -148,14 +148,53 @@ impl Rays {
 ///
 /// The border parameters are never NaN (positive, or infinite along an axis the ray does not
 /// move on), so plain comparisons give their minimum and maximum.
+#[cfg(test)]
+pub(crate) fn walk(r: &Ray, visit: impl FnMut(usize, f64, f64)) {
+    walk_from(r, r.start(), visit);
+}
+
+/// Where a [`walk`] stands between two steps: the cell, the last border's parameter, the next
+/// borders' parameters and the column and row steps left before the point's column and row.
+#[derive(Clone, Copy)]
+pub(crate) struct State {
+    pub(crate) index: usize,
+    pub(crate) t_entry: f64,
+    pub(crate) t_max: [f64; 2],
+    pub(crate) n: [u64; 2],
+}
+
+impl Ray {
+    /// The state of the walk before its first step, in the sensor's cell.
+    #[inline(always)]
+    pub(crate) fn start(&self) -> State {
+        let [end_col, end_row] = self.end;
+        State {
+            index: SENSOR_CELL.linear(),
+            t_entry: 0.0,
+            t_max: self.t_max,
+            n: [
+                i64::from(end_col).abs_diff(SENSOR_CELL.col as i64),
+                i64::from(end_row).abs_diff(SENSOR_CELL.row as i64),
+            ],
+        }
+    }
+}
+
+/// The rest of the [`walk`] of `r` from `s` (a state that its steps passed through).
 #[inline(always)]
-pub(crate) fn walk(r: &Ray, mut visit: impl FnMut(usize, f64, f64)) {
+pub(crate) fn walk_from(r: &Ray, s: State, mut visit: impl FnMut(usize, f64, f64)) {
     let Ray {
-        t_max: [mut t_max_col, mut t_max_row],
+        t_max: _,
         t_delta: [t_delta_col, t_delta_row],
         step: [step_col, step_row],
         end: [end_col, end_row],
     } = *r;
+    let State {
+        mut index,
+        mut t_entry,
+        t_max: [mut t_max_col, mut t_max_row],
+        n: [mut n_col, mut n_row],
+    } = s;
     // The stops: the point's column and row, within -1..=COLS and -1..=ROWS already.
     let (stop_col, stop_row) = (i64::from(end_col), i64::from(end_row));
     let (step_col, step_row) = (i64::from(step_col), i64::from(step_row));
@@ -165,8 +204,6 @@ pub(crate) fn walk(r: &Ray, mut visit: impl FnMut(usize, f64, f64)) {
     let mut row = SENSOR_CELL.row as i64;
     let cols_left = stop_col.abs_diff(col);
     let rows_left = stop_row.abs_diff(row);
-    let mut index = SENSOR_CELL.linear();
-    let mut t_entry = 0.0f64;
 
     // The fast loop, for the steps before the ray reaches the point's column or row (or the
     // grid border, which the clamped ends stand for): there the step rule's choice is the
@@ -181,7 +218,6 @@ pub(crate) fn walk(r: &Ray, mut visit: impl FnMut(usize, f64, f64)) {
     // the border just crossed: the entry is never above either border parameter (they only
     // grow, and a step takes the smaller), so the larger of the crossed ones is the one
     // crossed last.
-    let (mut n_col, mut n_row) = (cols_left, rows_left);
     if (n_col != 0) & (n_row != 0) {
         // The compiled loop steps along its first axis in fewer instructions than along its
         // second (it makes the first arm an inner loop, and the second arm's way back copies

@@ -1,0 +1,342 @@
+//! Rays walked side by side while they cross the same cells: exact mode's AVX2 copy.
+//!
+//! Rays of nearly the same azimuth (neighbours in [`super::order`]'s order: the points of one
+//! sector, 0.0055 degrees wide on average) leave the sensor's cell together and cross the same
+//! cells until a border passes between them or one reaches its point's column or row. While
+//! every ray of a group takes the same step (a column, a row, or both at a corner), the group
+//! takes it once for all of them: their border parameters advance in one vector, their heights
+//! in the cell are computed side by side, and the cell takes the group's count and the lowest
+//! of their heights in one update. A ray whose step differs from the others' (the most that
+//! step alike stay), or whose next step is its last before its point's column or row, leaves
+//! the group: its walk goes on alone from where it stands ([`super::walk::walk_from`]). Each
+//! lane's parameters are the same sums in the same order as the ray's alone, so every ray
+//! visits the same cells with the same entries and exits, and the planes are those of the rays
+//! cast one by one (whole counts and minima, whatever the order).
+//!
+//! On `scan_000.bin` (the peers' KITTI scan) about two thirds of the cells that rays cross are
+//! crossed in groups, by a little over three rays a step. `docs/performance-log.md`, "Exact
+//! mode's rays in groups".
+
+use super::walk::{self, Ray, State};
+use crate::geometry::{COLS, SENSOR_CELL};
+use core::arch::x86_64::{
+    __m256d, _mm256_add_pd, _mm256_blendv_pd, _mm256_castpd256_pd128, _mm256_castsi256_pd,
+    _mm256_cmp_pd, _mm256_cvtpd_ps, _mm256_extractf128_pd, _mm256_movemask_pd, _mm256_mul_pd,
+    _mm256_or_pd, _mm256_set1_pd, _mm256_setr_epi64x, _mm256_setr_pd, _mm256_setzero_pd,
+    _mm_cvtsd_f64, _mm_cvtss_f32, _mm_min_ps, _mm_min_ss, _mm_movehl_ps, _mm_shuffle_ps,
+    _mm_unpackhi_pd, _CMP_LT_OQ,
+};
+
+/// Rays in a group: the f64 lanes of an AVX2 vector.
+const LANES: usize = 4;
+
+/// Rays set up at a time.
+const BATCH: usize = walk::Rays::LEN;
+
+/// The lanes of `m`, lowest first.
+#[inline(always)]
+fn lanes(mut m: u32) -> impl Iterator<Item = usize> {
+    core::iter::from_fn(move || {
+        (m != 0).then(|| {
+            let l = m.trailing_zeros() as usize;
+            m &= m - 1;
+            l
+        })
+    })
+}
+
+/// Up to [`BATCH`] rays, set up together.
+pub(super) struct Batch {
+    set_up: walk::Rays,
+    z: [f32; BATCH],
+    len: usize,
+}
+
+impl Batch {
+    /// The batch of the points `xyz` (at most [`BATCH`]; those beyond are left out; the rest
+    /// of the batch is set up for the sensor's origin and not cast).
+    #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+    #[inline]
+    pub(super) fn new(xyz: impl Iterator<Item = [f32; 3]>) -> Self {
+        let mut x = [0.0f32; BATCH];
+        let mut y = [0.0f32; BATCH];
+        let mut z = [0.0f32; BATCH];
+        let mut len = 0;
+        for (k, [px, py, pz]) in xyz.take(BATCH).enumerate() {
+            (x[k], y[k], z[k]) = (px, py, pz);
+            len = k + 1;
+        }
+        Self {
+            set_up: walk::Rays::new(&x, &y),
+            z,
+            len,
+        }
+    }
+
+    /// Adds the rays to the planes (`ZERO_OFFSET` as in [`super::add_ray`]), [`LANES`]
+    /// neighbours at a time.
+    #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+    #[inline]
+    pub(super) fn cast<const ZERO_OFFSET: bool>(
+        &self,
+        obs: &mut [f32],
+        minh: &mut [f32],
+        offset: f64,
+    ) {
+        for first in (0..self.len).step_by(LANES) {
+            let rays: [Ray; LANES] = core::array::from_fn(|l| self.set_up.get(first + l));
+            let z: [f32; LANES] = core::array::from_fn(|l| self.z[(first + l) % BATCH]);
+            let live = (1u32 << (self.len - first).min(LANES)) - 1;
+            cast_group::<ZERO_OFFSET>(&rays, &z, live, obs, minh, offset);
+        }
+    }
+}
+
+/// A group's lanes: per lane the next column and row borders' parameters (`t[0]`, `t[1]`),
+/// their deltas, the last border's parameter, the height's factor (+inf for a lane outside
+/// the group, so that its height never counts), and which lanes take the height at a cell's
+/// exit (rays down, and the lanes outside).
+struct Group {
+    t: [__m256d; 2],
+    d: [__m256d; 2],
+    entry: __m256d,
+    zf: __m256d,
+    at_exit: __m256d,
+}
+
+impl Group {
+    /// The lowest of the lanes' heights at their entries (rays up) or at the borders `exit`
+    /// (rays down), rounded to f32 and taken as the walk takes them.
+    #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+    #[inline]
+    fn lowest<const ZERO_OFFSET: bool>(&self, exit: __m256d, offset: f64) -> f32 {
+        let t = _mm256_blendv_pd(self.entry, exit, self.at_exit);
+        let p = _mm256_mul_pd(self.zf, t);
+        let p = if ZERO_OFFSET {
+            p
+        } else {
+            _mm256_add_pd(_mm256_set1_pd(offset), p)
+        };
+        let h = _mm256_cvtpd_ps(p);
+        // `minps` keeps its second operand unless the first is less: the walk's comparison.
+        let m = _mm_min_ps(h, _mm_movehl_ps(h, h));
+        _mm_cvtss_f32(_mm_min_ss(m, _mm_shuffle_ps::<0b01>(m, m)))
+    }
+
+    /// The lanes whose next border is along the columns (`A` = 0) or the rows (1).
+    #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+    #[inline]
+    fn next_along<const A: usize>(&self) -> u32 {
+        _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(self.t[A], self.t[1 - A])) as u32
+    }
+
+    /// A step along axis `A` (0: columns, 1: rows; both at a corner) for every lane.
+    #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+    #[inline]
+    fn step(&mut self, [col, row]: [bool; 2]) {
+        self.entry = if col { self.t[0] } else { self.t[1] };
+        if col {
+            self.t[0] = _mm256_add_pd(self.t[0], self.d[0]);
+        }
+        if row {
+            self.t[1] = _mm256_add_pd(self.t[1], self.d[1]);
+        }
+    }
+
+    /// The lanes outside `active` count no more: height factor +inf, the height taken at the
+    /// exit (never 0: a border parameter is positive), so that their heights are +inf.
+    #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+    #[inline]
+    fn retire_all_but(&mut self, active: u32) {
+        let gone = |l: usize| -i64::from(active & (1 << l) == 0);
+        let gone = _mm256_setr_epi64x(gone(0), gone(1), gone(2), gone(3));
+        let gone = _mm256_castsi256_pd(gone);
+        self.zf = _mm256_blendv_pd(self.zf, _mm256_set1_pd(f64::INFINITY), gone);
+        self.at_exit = _mm256_or_pd(self.at_exit, gone);
+    }
+}
+
+/// `count` transmissions and the height `lowest` into cell `index`.
+#[inline(always)]
+fn add(index: usize, count: u32, lowest: f32, obs: &mut [f32], minh: &mut [f32]) {
+    if let (Some(o), Some(m)) = (obs.get_mut(index), minh.get_mut(index)) {
+        *o = f32::from_bits(o.to_bits().wrapping_add(count));
+        let kept = *m;
+        *m = if lowest < kept { lowest } else { kept };
+    }
+}
+
+/// The lanes of a vector.
+#[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+#[inline]
+fn f64s(v: __m256d) -> [f64; LANES] {
+    let (lo, hi) = (_mm256_castpd256_pd128(v), _mm256_extractf128_pd::<1>(v));
+    [
+        _mm_cvtsd_f64(lo),
+        _mm_cvtsd_f64(_mm_unpackhi_pd(lo, lo)),
+        _mm_cvtsd_f64(hi),
+        _mm_cvtsd_f64(_mm_unpackhi_pd(hi, hi)),
+    ]
+}
+
+/// Walks the rays `rays[l]` to heights `z[l]` of the lanes `live` together while they cross
+/// the same cells, and each on alone from where it leaves the group: one transmission and the
+/// lowest height of each ray in every cell it passes.
+#[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+#[inline]
+fn cast_group<const ZERO_OFFSET: bool>(
+    rays: &[Ray; LANES],
+    z: &[f32; LANES],
+    live: u32,
+    obs: &mut [f32],
+    minh: &mut [f32],
+    offset: f64,
+) {
+    let first = live.trailing_zeros() as usize % LANES;
+    let step = rays[first].step;
+    let s = rays.map(|r| r.start());
+    let pd = |f: &dyn Fn(usize) -> f64| _mm256_setr_pd(f(0), f(1), f(2), f(3));
+    let mut g = Group {
+        t: [pd(&|l| s[l].t_max[0]), pd(&|l| s[l].t_max[1])],
+        d: [pd(&|l| rays[l].t_delta[0]), pd(&|l| rays[l].t_delta[1])],
+        entry: _mm256_setzero_pd(),
+        zf: pd(&|l| f64::from(z[l]) + 0.0),
+        // Going down, a cell's lowest height is at its exit, else at its entry.
+        at_exit: _mm256_cmp_pd::<_CMP_LT_OQ>(pd(&|l| f64::from(z[l])), _mm256_setzero_pd()),
+    };
+    // The steps each lane has left along each axis before its point's column or row, at the
+    // start; the group's steps along each.
+    let left = [s.map(|s| s.n[0]), s.map(|s| s.n[1])];
+    let mut taken = [0u64; 2];
+    // A group steps the same way on both axes, and only where the fast loop of the walk would
+    // (neither the point's column nor its row reached).
+    let joins = |l: usize| rays[l].step == step && left[0][l] != 0 && left[1][l] != 0;
+    let mut active = live & (0..LANES).fold(0, |m, l| m | u32::from(joins(l)) << l);
+    let mut out = live & !active;
+    g.retire_all_but(active);
+    let steps = [step[0] as isize, step[1] as isize * COLS as isize];
+    let mut index = SENSOR_CELL.linear();
+    loop {
+        if out != 0 {
+            let (t0, t1, entry) = (f64s(g.t[0]), f64s(g.t[1]), f64s(g.entry));
+            for l in lanes(out) {
+                let state = State {
+                    index,
+                    t_entry: entry[l],
+                    t_max: [t0[l], t1[l]],
+                    n: [left[0][l] - taken[0], left[1][l] - taken[1]],
+                };
+                if z[l] < 0.0 {
+                    super::add_ray_from::<ZERO_OFFSET, true>(
+                        &rays[l], state, z[l], obs, minh, offset,
+                    );
+                } else {
+                    super::add_ray_from::<ZERO_OFFSET, false>(
+                        &rays[l], state, z[l], obs, minh, offset,
+                    );
+                }
+            }
+            active &= !out;
+            g.retire_all_but(active);
+        }
+        if active.count_ones() < 2 {
+            if active == 0 {
+                return;
+            }
+            out = active;
+            continue;
+        }
+        let count = active.count_ones();
+        // Steps along each axis before one is some lane's last before its point's column or
+        // row (at least one: a lane whose next step is its last has left, below).
+        let mut free = [0u64; 2].map(|_| u64::MAX);
+        for l in lanes(active) {
+            for a in 0..2 {
+                free[a] = free[a].min(left[a][l] - taken[a] - 1);
+            }
+        }
+        let free_at_start = free;
+        loop {
+            let col = g.next_along::<0>() & active;
+            if col == active && free[0] != 0 {
+                free[0] -= 1;
+                add(
+                    index,
+                    count,
+                    g.lowest::<ZERO_OFFSET>(g.t[0], offset),
+                    obs,
+                    minh,
+                );
+                g.step([true, false]);
+                index = index.wrapping_add_signed(steps[0]);
+                continue;
+            }
+            let row = g.next_along::<1>() & active;
+            if row == active && free[1] != 0 {
+                free[1] -= 1;
+                add(
+                    index,
+                    count,
+                    g.lowest::<ZERO_OFFSET>(g.t[1], offset),
+                    obs,
+                    minh,
+                );
+                g.step([false, true]);
+                index = index.wrapping_add_signed(steps[1]);
+                continue;
+            }
+            break;
+        }
+        for a in 0..2 {
+            taken[a] += free_at_start[a] - free[a];
+        }
+        let col = g.next_along::<0>() & active;
+        let row = g.next_along::<1>() & active;
+        let corner = active & !(col | row);
+        let last =
+            |a: usize| lanes(active).fold(0, |m, l| m | u32::from(left[a][l] - taken[a] == 1) << l);
+        if col == active || row == active {
+            // A lane's next step is its last before its point's column or row: it finishes
+            // alone (that step's exit is clamped to the point).
+            out = last(if col == active { 0 } else { 1 });
+            continue;
+        }
+        if corner == active {
+            // A corner for every lane: diagonally (the walk's tie rule).
+            out = last(0) | last(1);
+            if out != 0 {
+                continue;
+            }
+            add(
+                index,
+                count,
+                g.lowest::<ZERO_OFFSET>(g.t[0], offset),
+                obs,
+                minh,
+            );
+            g.step([true, true]);
+            taken = [taken[0] + 1, taken[1] + 1];
+            index = index
+                .wrapping_add_signed(steps[0])
+                .wrapping_add_signed(steps[1]);
+            continue;
+        }
+        // Lanes that step differently: the most that step alike stay.
+        let keep = [col, row, corner]
+            .into_iter()
+            .max_by_key(|m| m.count_ones())
+            .unwrap_or(0);
+        out = active & !keep;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn lanes_of_a_mask() {
+        assert_eq!(lanes(0b1010).collect::<std::vec::Vec<_>>(), [1, 3]);
+        assert_eq!(lanes(0).count(), 0);
+    }
+}
