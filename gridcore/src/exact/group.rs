@@ -30,6 +30,10 @@ use core::arch::x86_64::{
 /// Rays in a group: the f64 lanes of an AVX2 vector.
 const LANES: usize = 4;
 
+/// Rays with fewer steps to their point's column and row walk alone: a group's set-up and a
+/// ray's leaving it cost more than such a ray's steps gain together.
+const MIN_STEPS: u64 = 16;
+
 /// Rays set up at a time.
 const BATCH: usize = walk::Rays::LEN;
 
@@ -73,8 +77,8 @@ impl Batch {
         }
     }
 
-    /// Adds the rays to the planes (`ZERO_OFFSET` as in [`super::add_ray`]), [`LANES`]
-    /// neighbours at a time.
+    /// Adds the rays to the planes (`ZERO_OFFSET` as in [`super::add_ray`]): the short ones
+    /// alone, those down first, then the others [`LANES`] neighbours at a time.
     #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
     #[inline]
     pub(super) fn cast<const ZERO_OFFSET: bool>(
@@ -83,10 +87,39 @@ impl Batch {
         minh: &mut [f32],
         offset: f64,
     ) {
-        for first in (0..self.len).step_by(LANES) {
-            let rays: [Ray; LANES] = core::array::from_fn(|l| self.set_up.get(first + l));
-            let z: [f32; LANES] = core::array::from_fn(|l| self.z[(first + l) % BATCH]);
-            let live = (1u32 << (self.len - first).min(LANES)) - 1;
+        // The long rays from the front of `long`; the short ones down from the front of
+        // `short`, the others from its back (without a branch per ray).
+        let mut long = [0u8; BATCH];
+        let mut short = [0u8; BATCH];
+        let (mut n_long, mut down, mut up) = (0usize, 0usize, BATCH);
+        for k in 0..self.len {
+            let [cols, rows] = self.set_up.get(k).start().n;
+            let is_long = cols != 0 && rows != 0 && cols + rows >= MIN_STEPS;
+            let is_down = self.z[k] < 0.0;
+            // In bounds: before ray `k`, `n_long <= k` and `down < up`.
+            long[n_long % BATCH] = k as u8;
+            short[down % BATCH] = k as u8;
+            short[(up - 1) % BATCH] = k as u8;
+            n_long += usize::from(is_long);
+            down += usize::from(!is_long & is_down);
+            up -= usize::from(!is_long & !is_down);
+        }
+        for &k in &short[..down] {
+            let (k, z) = (usize::from(k), self.z[usize::from(k)]);
+            super::add_ray::<ZERO_OFFSET, true>(&self.set_up.get(k), z, obs, minh, offset);
+        }
+        for &k in &short[up..] {
+            let (k, z) = (usize::from(k), self.z[usize::from(k)]);
+            super::add_ray::<ZERO_OFFSET, false>(&self.set_up.get(k), z, obs, minh, offset);
+        }
+        for g in long[..n_long].chunks(LANES) {
+            let mut rays = [self.set_up.get(0); LANES];
+            let mut z = [0.0f32; LANES];
+            for (l, &k) in g.iter().enumerate() {
+                rays[l] = self.set_up.get(usize::from(k));
+                z[l] = self.z[usize::from(k)];
+            }
+            let live = (1u32 << g.len()) - 1;
             cast_group::<ZERO_OFFSET>(&rays, &z, live, obs, minh, offset);
         }
     }
