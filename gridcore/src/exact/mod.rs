@@ -1,7 +1,8 @@
 //! Exact mode's dense layers: every ray traversed cell by cell in the cartesian grid
-//! (Amanatides-Woo, [`walk`]), the points taken in azimuth order ([`order`]) so that
+//! (Amanatides-Woo, [`walk`](walk::walk_from)), the points taken in azimuth order ([`order`]) so that
 //! neighbouring rays, which cross many of the same cells, follow each other.
-//! The rays are set up and cast in batches ([`Batch`]).
+//! The rays are set up and cast in batches ([`Batch`]); the AVX2 copy walks neighbouring rays
+//! side by side while they cross the same cells (`group`).
 //!
 //! The sparse layers are not here: both modes bin them alike (`crate::sparse`).
 

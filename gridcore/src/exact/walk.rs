@@ -49,7 +49,7 @@ fn trace(px: f32, py: f32, visit: impl FnMut(usize, f64, f64)) {
     walk(&prepare(px, py), visit);
 }
 
-/// A ray's walk set up by [`prepare`] for [`walk`]: the first border parameters and their
+/// A ray's walk set up by [`prepare`] for [`walk_from`]: the first border parameters and their
 /// deltas along the columns and the rows, the directions (+1 or -1) and the point's column and
 /// row (clamped to one past either edge).
 #[derive(Clone, Copy)]
@@ -139,21 +139,13 @@ impl Rays {
     }
 }
 
-/// Calls `visit(index, t_entry, t_exit)` for every cell the xy projection of the ray from the
-/// sensor origin to the point that `r` was [set up](prepare) for transmits through, in order
-/// from the sensor outwards. `t` is the ray parameter in `[0, 1]` (0 at the sensor, 1 at the
-/// point). The cell holding the point is not visited (so a point in the sensor's cell, or with
-/// no xy extent, crosses none: no step is left on either axis); a ray whose point is outside
-/// the grid is followed to the grid border.
-///
-/// The border parameters are never NaN (positive, or infinite along an axis the ray does not
-/// move on), so plain comparisons give their minimum and maximum.
+/// [`walk_from`] the ray's start: the whole walk.
 #[cfg(test)]
 pub(crate) fn walk(r: &Ray, visit: impl FnMut(usize, f64, f64)) {
     walk_from(r, r.start(), visit);
 }
 
-/// Where a [`walk`] stands between two steps: the cell, the last border's parameter, the next
+/// Where a walk ([`walk_from`]) stands between two steps: the cell, the last border's parameter, the next
 /// borders' parameters and the column and row steps left before the point's column and row.
 #[derive(Clone, Copy)]
 pub(crate) struct State {
@@ -180,7 +172,16 @@ impl Ray {
     }
 }
 
-/// The rest of the [`walk`] of `r` from `s` (a state that its steps passed through).
+/// Calls `visit(index, t_entry, t_exit)` for every cell the xy projection of the ray from the
+/// sensor origin to the point that `r` was [set up](prepare) for transmits through, in order
+/// from the sensor outwards, from the state `s` on (the ray's [start](Ray::start), or a state
+/// its walk passed through: the cells from there). `t` is the ray parameter in `[0, 1]` (0 at
+/// the sensor, 1 at the point). The cell holding the point is not visited (so a point in the
+/// sensor's cell, or with no xy extent, crosses none: no step is left on either axis); a ray
+/// whose point is outside the grid is followed to the grid border.
+///
+/// The border parameters are never NaN (positive, or infinite along an axis the ray does not
+/// move on), so plain comparisons give their minimum and maximum.
 #[inline(always)]
 pub(crate) fn walk_from(r: &Ray, s: State, mut visit: impl FnMut(usize, f64, f64)) {
     let Ray {
@@ -285,7 +286,7 @@ fn floor_within(x: f64, len: usize) -> i32 {
     }
 }
 
-/// The state of [`walk`]'s fast loop, along a first and a second axis (the columns and the
+/// The state of [`walk_from`]'s fast loop, along a first and a second axis (the columns and the
 /// rows, or the rows and the columns): the cell, the last border's parameter, the next
 /// borders' parameters and the steps left to the stops.
 #[derive(Clone, Copy)]
@@ -296,7 +297,7 @@ struct Fast {
     n: [u64; 2],
 }
 
-/// [`walk`]'s fast loop (see there), `delta` and `step` along the axes of `f`.
+/// [`walk_from`]'s fast loop (see there), `delta` and `step` along the axes of `f`.
 #[inline(always)]
 fn fast_loop(
     f: &mut Fast,
