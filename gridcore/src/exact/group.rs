@@ -176,6 +176,39 @@ impl Group {
         }
     }
 
+    /// One step along axis `A` (0: columns, 1: rows) of every lane of `active`, if each one's
+    /// next border is along `A` and `free[A]` steps are left: cell `index` gets their `count`
+    /// and lowest height, and `index` moves by `step`. Whether the step was taken.
+    #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+    #[inline]
+    #[allow(clippy::too_many_arguments)]
+    fn step_along<const ZERO_OFFSET: bool, const A: usize>(
+        &mut self,
+        active: u32,
+        free: &mut [u64; 2],
+        index: &mut usize,
+        step: isize,
+        count: u32,
+        obs: &mut [f32],
+        minh: &mut [f32],
+        offset: f64,
+    ) -> bool {
+        if self.next_along::<A>() & active != active || free[A] == 0 {
+            return false;
+        }
+        free[A] -= 1;
+        add(
+            *index,
+            count,
+            self.lowest::<ZERO_OFFSET>(self.t[A], offset),
+            obs,
+            minh,
+        );
+        self.step([A == 0, A == 1]);
+        *index = index.wrapping_add_signed(step);
+        true
+    }
+
     /// The lanes outside `active` count no more: height factor +inf, the height taken at the
     /// exit (never 0: a border parameter is positive), so that their heights are +inf.
     #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
@@ -290,35 +323,12 @@ fn cast_group<const ZERO_OFFSET: bool>(
         }
         let free_at_start = free;
         loop {
-            let col = g.next_along::<0>() & active;
-            if col == active && free[0] != 0 {
-                free[0] -= 1;
-                add(
-                    index,
-                    count,
-                    g.lowest::<ZERO_OFFSET>(g.t[0], offset),
-                    obs,
-                    minh,
-                );
-                g.step([true, false]);
-                index = index.wrapping_add_signed(steps[0]);
-                continue;
+            let (f, i) = (&mut free, &mut index);
+            if !(g.step_along::<ZERO_OFFSET, 0>(active, f, i, steps[0], count, obs, minh, offset)
+                || g.step_along::<ZERO_OFFSET, 1>(active, f, i, steps[1], count, obs, minh, offset))
+            {
+                break;
             }
-            let row = g.next_along::<1>() & active;
-            if row == active && free[1] != 0 {
-                free[1] -= 1;
-                add(
-                    index,
-                    count,
-                    g.lowest::<ZERO_OFFSET>(g.t[1], offset),
-                    obs,
-                    minh,
-                );
-                g.step([false, true]);
-                index = index.wrapping_add_signed(steps[1]);
-                continue;
-            }
-            break;
         }
         for a in 0..2 {
             taken[a] += free_at_start[a] - free[a];
