@@ -235,8 +235,7 @@ fn bundles(n: usize) -> Vec<u8> {
         (-25.0, 5.0),
         (-8.0, -24.0),
     ];
-    let mut bytes = Vec::new();
-    for k in 0..n {
+    kitti_bytes((0..n).map(|k| {
         let run = (k / 37) % (directions.len() + 1);
         let (x, y) = match directions.get(run) {
             Some(degrees) => {
@@ -247,11 +246,17 @@ fn bundles(n: usize) -> Vec<u8> {
             None => corners[(k % 37 / 5) % corners.len()],
         };
         let z = [-1.5f32, 0.7, -0.0, 0.0, -3.0e-3, 2.0][k % 6];
-        for v in [x, y, z, 0.5] {
-            bytes.extend_from_slice(&v.to_ne_bytes());
-        }
-    }
-    bytes
+        [x, y, z, 0.5]
+    }))
+}
+
+/// Points (x, y, z, intensity) as a KITTI `.bin` scan's bytes.
+fn kitti_bytes(points: impl IntoIterator<Item = [f32; 4]>) -> Vec<u8> {
+    points
+        .into_iter()
+        .flatten()
+        .flat_map(f32::to_ne_bytes)
+        .collect()
 }
 
 /// gridcore's AVX2 copy of both modes (what semgrid's mapper and the C ABI run on a CPU with
@@ -297,34 +302,32 @@ fn the_avx2_copy_gives_the_baseline_bits() {
             (format!("simulated scan {k}"), bytes)
         })
         .collect();
-    let mut awkward = Vec::new();
     let (x0, y0) = (-50.05f32, 25.05f32);
-    for (x, y, z, i) in [
-        (f32::NAN, 1.0, 0.0, 0.5),
-        (1.0, f32::INFINITY, 0.0, 0.5),
-        (2.0, 1.0, f32::NEG_INFINITY, 0.5),
-        (0.0, 0.0, 0.0, 0.3),
-        (0.0, 0.0, -1.5, 0.3),
-        (3.0, 2.0, -1.0, -0.0),
-        (3.0, 2.0, -1.2, -0.0),
-        (x0, y0, -1.0, 0.1),
-        (-x0, -y0, -1.0, 0.2),
-        (200.0, -3.0, 2.0, 1.0),
-        (1e30, 1e30, 1e30, 1.0),
-        (0.05, -0.05, 10.0, f32::NAN),
-        (-12.34, 7.25, -1.73, 0.0),
-    ] {
-        for v in [x, y, z, i] {
-            awkward.extend_from_slice(&v.to_ne_bytes());
-        }
-    }
+    let awkward = kitti_bytes(
+        [
+            (f32::NAN, 1.0, 0.0, 0.5),
+            (1.0, f32::INFINITY, 0.0, 0.5),
+            (2.0, 1.0, f32::NEG_INFINITY, 0.5),
+            (0.0, 0.0, 0.0, 0.3),
+            (0.0, 0.0, -1.5, 0.3),
+            (3.0, 2.0, -1.0, -0.0),
+            (3.0, 2.0, -1.2, -0.0),
+            (x0, y0, -1.0, 0.1),
+            (-x0, -y0, -1.0, 0.2),
+            (200.0, -3.0, 2.0, 1.0),
+            (1e30, 1e30, 1e30, 1.0),
+            (0.05, -0.05, 10.0, f32::NAN),
+            (-12.34, 7.25, -1.73, 0.0),
+        ]
+        .map(|(x, y, z, i)| [x, y, z, i]),
+    );
     scans.push(("awkward points".into(), awkward));
     // Exact mode's AVX2 copy walks neighbouring rays side by side while they cross the same
     // cells: bundles of them, some lengths ending a group part-filled.
     for n in [602, 751, 1000] {
         scans.push((format!("{n} points in bundles"), bundles(n)));
     }
-    // Groups of two, three and four rays with nothing else in the scan (the lanes beyond a
+    // Groups of two, three and six rays with nothing else in the scan (the lanes beyond a
     // group's rays must not count), and four rays to one point through many cell corners.
     let (a, b, c) = ((10.0, 3.0, -1.5), (10.01, 3.0, -1.4), (10.02, 3.01, -1.6));
     let corner = |z: f32| (30.0f32, -30.0f32, z);
@@ -347,12 +350,7 @@ fn the_avx2_copy_gives_the_baseline_bits() {
             [-1.5, -1.0, 0.5, 2.0].map(corner).to_vec(),
         ),
     ] {
-        let mut bytes = Vec::new();
-        for (x, y, z) in points {
-            for v in [x, y, z, 0.5] {
-                bytes.extend_from_slice(&v.to_ne_bytes());
-            }
-        }
+        let bytes = kitti_bytes(points.into_iter().map(|(x, y, z)| [x, y, z, 0.5]));
         scans.push((name.into(), bytes));
     }
     let mut real = shared_kitti_scans().unwrap_or_else(|| {

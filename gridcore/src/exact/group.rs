@@ -315,7 +315,7 @@ fn cast_group<const ZERO_OFFSET: bool>(
         let count = active.count_ones();
         // Steps along each axis before one is some lane's last before its point's column or
         // row (at least one: a lane whose next step is its last has left, below).
-        let mut free = [0u64; 2].map(|_| u64::MAX);
+        let mut free = [u64::MAX; 2];
         for l in lanes(active) {
             for a in 0..2 {
                 free[a] = free[a].min(left[a][l] - taken[a] - 1);

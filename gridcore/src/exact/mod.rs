@@ -1,6 +1,6 @@
 //! Exact mode's dense layers: every ray traversed cell by cell in the cartesian grid
-//! (Amanatides-Woo, [`walk`](walk::walk_from)), the points taken in azimuth order ([`order`]) so that
-//! neighbouring rays, which cross many of the same cells, follow each other.
+//! (Amanatides-Woo, [`walk`](walk::walk_from)), the points taken in azimuth order ([`order`])
+//! so that neighbouring rays, which cross many of the same cells, follow each other.
 //! The rays are set up and cast in batches ([`Batch`]); the AVX2 copy walks neighbouring rays
 //! side by side while they cross the same cells (`group`).
 //!

@@ -49,9 +49,9 @@ fn trace(px: f32, py: f32, visit: impl FnMut(usize, f64, f64)) {
     walk(&prepare(px, py), visit);
 }
 
-/// A ray's walk set up by [`prepare`] for [`walk_from`]: the first border parameters and their
-/// deltas along the columns and the rows, the directions (+1 or -1) and the point's column and
-/// row (clamped to one past either edge).
+/// A ray's walk set up by [`prepare`] for [`walk_from`]: the first border parameters and
+/// their deltas along the columns and the rows, the directions (+1 or -1) and the point's
+/// column and row (clamped to one past either edge).
 #[derive(Clone, Copy)]
 pub(crate) struct Ray {
     pub(crate) t_max: [f64; 2],
@@ -145,8 +145,9 @@ pub(crate) fn walk(r: &Ray, visit: impl FnMut(usize, f64, f64)) {
     walk_from(r, r.start(), visit);
 }
 
-/// Where a walk ([`walk_from`]) stands between two steps: the cell, the last border's parameter, the next
-/// borders' parameters and the column and row steps left before the point's column and row.
+/// Where a walk ([`walk_from`]) stands between two steps: the cell, the last border's
+/// parameter, the next borders' parameters and the column and row steps left before the
+/// point's column and row.
 #[derive(Clone, Copy)]
 pub(crate) struct State {
     pub(crate) index: usize,
@@ -286,8 +287,8 @@ fn floor_within(x: f64, len: usize) -> i32 {
     }
 }
 
-/// The state of [`walk_from`]'s fast loop, along a first and a second axis (the columns and the
-/// rows, or the rows and the columns): the cell, the last border's parameter, the next
+/// The state of [`walk_from`]'s fast loop, along a first and a second axis (the columns and
+/// the rows, or the rows and the columns): the cell, the last border's parameter, the next
 /// borders' parameters and the steps left to the stops.
 #[derive(Clone, Copy)]
 struct Fast {
