@@ -6,25 +6,30 @@
 //! every ray of a group takes the same step (a column, a row, or both at a corner), the group
 //! takes it once for all of them: their border parameters advance in one vector, their heights
 //! in the cell are computed side by side, and the cell takes the group's count and the lowest
-//! of their heights in one update. A ray whose step differs from the others' (the most that
-//! step alike stay), or whose next step is its last before its point's column or row, leaves
-//! the group: its walk goes on alone from where it stands ([`super::walk::walk_from`]). Each
-//! lane's parameters are the same sums in the same order as the ray's alone, so every ray
-//! visits the same cells with the same entries and exits, and the planes are those of the rays
-//! cast one by one (whole counts and minima, whatever the order).
+//! of their heights in one update. Where a border passes between the rays at a cell corner
+//! (some cross the column border first, the others the row border, and each crosses the other
+//! border next), the group takes both steps at once and goes on together from the cell
+//! diagonally on ([`Group::straddle`]). A ray whose step differs from the others' in any other
+//! way (the most that step alike stay), or whose next step is its last before its point's
+//! column or row, leaves the group: its walk goes on alone from where it stands
+//! ([`super::walk::walk_from`]). Each lane's parameters are the same sums in the same order as
+//! the ray's alone, so every ray visits the same cells with the same entries and exits, and the
+//! planes are those of the rays cast one by one (whole counts and minima, whatever the order).
+//! A group's rays are neighbours of about the same length ([`WINDOW`]), so that they leave it
+//! at about the same cell.
 //!
-//! On `scan_000.bin` (the peers' KITTI scan) about two thirds of the cells that rays cross are
-//! crossed in groups, by a little over three rays a step. `docs/performance-log.md`, "Exact
-//! mode's rays in groups".
+//! On `scan_000.bin` (the peers' KITTI scan) about nine tenths of the cells that rays cross are
+//! crossed in groups, by 3.6 rays a step. `docs/performance-log.md`, "Exact mode's rays in
+//! groups" and "Groups across corners".
 
 use super::walk::{self, Ray, State};
 use crate::geometry::{COLS, SENSOR_CELL};
 use core::arch::x86_64::{
     __m256d, _mm256_add_pd, _mm256_blendv_pd, _mm256_castpd256_pd128, _mm256_castsi256_pd,
-    _mm256_cmp_pd, _mm256_cvtpd_ps, _mm256_extractf128_pd, _mm256_movemask_pd, _mm256_mul_pd,
-    _mm256_or_pd, _mm256_set1_pd, _mm256_setr_epi64x, _mm256_setr_pd, _mm256_setzero_pd,
-    _mm_cvtsd_f64, _mm_cvtss_f32, _mm_min_ps, _mm_min_ss, _mm_movehl_ps, _mm_shuffle_ps,
-    _mm_unpackhi_pd, _CMP_LT_OQ,
+    _mm256_cmp_pd, _mm256_cvtpd_ps, _mm256_extractf128_pd, _mm256_max_pd, _mm256_min_pd,
+    _mm256_movemask_pd, _mm256_mul_pd, _mm256_or_pd, _mm256_set1_pd, _mm256_setr_epi64x,
+    _mm256_setr_pd, _mm256_setzero_pd, _mm_cvtsd_f64, _mm_cvtss_f32, _mm_min_ps, _mm_min_ss,
+    _mm_movehl_ps, _mm_shuffle_ps, _mm_unpackhi_pd, _CMP_LT_OQ,
 };
 
 /// Rays in a group: the f64 lanes of an AVX2 vector.
@@ -33,6 +38,12 @@ const LANES: usize = 4;
 /// Rays with fewer steps to their point's column and row walk alone: a group's set-up and a
 /// ray's leaving it cost more than such a ray's steps gain together.
 const MIN_STEPS: u64 = 16;
+
+/// The long rays go into groups by length within windows of this many neighbours (in the
+/// sectors' order): a group's rays then end nearer together, and fewer of its cells are
+/// crossed by its last ray alone. A wider window spreads a group's azimuths, and more groups
+/// part where a border passes between their rays.
+const WINDOW: usize = 16;
 
 /// Rays set up at a time.
 const BATCH: usize = walk::Rays::LEN;
@@ -92,8 +103,11 @@ impl Batch {
         let mut long = [0u8; BATCH];
         let mut short = [0u8; BATCH];
         let (mut n_long, mut down, mut up) = (0usize, 0usize, BATCH);
-        for k in 0..self.len {
+        // Each ray's steps to its point's column and row: its length, for the windows' order.
+        let mut steps = [0u64; BATCH];
+        for (k, len) in steps.iter_mut().enumerate().take(self.len) {
             let [cols, rows] = self.set_up.get(k).start().n;
+            *len = cols + rows;
             let is_long = cols != 0 && rows != 0 && cols + rows >= MIN_STEPS;
             let is_down = self.z[k] < 0.0;
             // In bounds: before ray `k`, `n_long <= k` and `down < up`.
@@ -111,6 +125,17 @@ impl Batch {
         for &k in &short[up..] {
             let (k, z) = (usize::from(k), self.z[usize::from(k)]);
             super::add_ray::<ZERO_OFFSET, false>(&self.set_up.get(k), z, obs, minh, offset);
+        }
+        // Each window of neighbours by length, so that a group's rays end nearer together.
+        // By insertion: `sort_unstable_by_key` took about 70 instructions more per ray here.
+        for w in long[..n_long].chunks_mut(WINDOW) {
+            for i in 1..w.len() {
+                let mut j = i;
+                while j > 0 && steps[usize::from(w[j - 1])] > steps[usize::from(w[j])] {
+                    w.swap(j - 1, j);
+                    j -= 1;
+                }
+            }
         }
         for g in long[..n_long].chunks(LANES) {
             let mut rays = [self.set_up.get(0); LANES];
@@ -138,22 +163,32 @@ struct Group {
 }
 
 impl Group {
+    /// The lanes' heights in a cell they enter at the parameters `entry` and leave at `exit`:
+    /// at the entry for rays up, at the exit for rays down (and for the lanes outside the
+    /// group, whose heights are +inf), before rounding to f32.
+    #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+    #[inline]
+    fn heights<const ZERO_OFFSET: bool>(
+        &self,
+        entry: __m256d,
+        exit: __m256d,
+        offset: f64,
+    ) -> __m256d {
+        let t = _mm256_blendv_pd(entry, exit, self.at_exit);
+        let p = _mm256_mul_pd(self.zf, t);
+        if ZERO_OFFSET {
+            p
+        } else {
+            _mm256_add_pd(_mm256_set1_pd(offset), p)
+        }
+    }
+
     /// The lowest of the lanes' heights at their entries (rays up) or at the borders `exit`
     /// (rays down), rounded to f32 and taken as the walk takes them.
     #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
     #[inline]
     fn lowest<const ZERO_OFFSET: bool>(&self, exit: __m256d, offset: f64) -> f32 {
-        let t = _mm256_blendv_pd(self.entry, exit, self.at_exit);
-        let p = _mm256_mul_pd(self.zf, t);
-        let p = if ZERO_OFFSET {
-            p
-        } else {
-            _mm256_add_pd(_mm256_set1_pd(offset), p)
-        };
-        let h = _mm256_cvtpd_ps(p);
-        // `minps` keeps its second operand unless the first is less: the walk's comparison.
-        let m = _mm_min_ps(h, _mm_movehl_ps(h, h));
-        _mm_cvtss_f32(_mm_min_ss(m, _mm_shuffle_ps::<0b01>(m, m)))
+        lowest_of(self.heights::<ZERO_OFFSET>(self.entry, exit, offset))
     }
 
     /// The lanes whose next border is along the columns (`A` = 0) or the rows (1).
@@ -209,6 +244,63 @@ impl Group {
         true
     }
 
+    /// Whether the lanes `col` (next border along the columns) and `row` (along the rows)
+    /// straddle a cell corner: each lane of `col`, one column on, has its next border along
+    /// the rows, and each of `row`, one row on, along the columns, so that both reach the
+    /// cell diagonally on after two steps.
+    #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+    #[inline]
+    fn straddles(&self, col: u32, row: u32) -> bool {
+        let t0 = _mm256_add_pd(self.t[0], self.d[0]);
+        let t1 = _mm256_add_pd(self.t[1], self.d[1]);
+        let col_then_row = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(self.t[1], t0)) as u32;
+        let row_then_col = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(self.t[0], t1)) as u32;
+        col_then_row & col == col && row_then_col & row == row
+    }
+
+    /// The two steps of lanes that [straddle](Self::straddles) a corner from cell `index`:
+    /// the lanes `col` a column and then a row, those of `row` a row and then a column. Each
+    /// lane's cells, entries and exits are those of its walk alone: it leaves `index` at the
+    /// smaller of its border parameters (the border it crosses first) and leaves the cell in
+    /// between at the larger, and both parameters advance once. `index` moves diagonally by
+    /// `steps`.
+    #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+    #[inline]
+    #[allow(clippy::too_many_arguments)]
+    fn straddle<const ZERO_OFFSET: bool>(
+        &mut self,
+        [col, row]: [u32; 2],
+        index: &mut usize,
+        [s0, s1]: [isize; 2],
+        obs: &mut [f32],
+        minh: &mut [f32],
+        offset: f64,
+    ) {
+        let [t0, t1] = self.t;
+        // No lane of `col | row` is at a corner (t0 == t1), so these are plain choices.
+        let first = _mm256_min_pd(t0, t1);
+        let second = _mm256_max_pd(t0, t1);
+        let count = (col | row).count_ones();
+        add(
+            *index,
+            count,
+            self.lowest::<ZERO_OFFSET>(first, offset),
+            obs,
+            minh,
+        );
+        let p = self.heights::<ZERO_OFFSET>(first, second, offset);
+        let inf = _mm256_set1_pd(f64::INFINITY);
+        let along_col = _mm256_cmp_pd::<_CMP_LT_OQ>(t0, t1);
+        let (by_col, by_row) = (index.wrapping_add_signed(s0), index.wrapping_add_signed(s1));
+        let p_col = _mm256_blendv_pd(inf, p, along_col);
+        let p_row = _mm256_blendv_pd(p, inf, along_col);
+        add(by_col, col.count_ones(), lowest_of(p_col), obs, minh);
+        add(by_row, row.count_ones(), lowest_of(p_row), obs, minh);
+        self.t = [_mm256_add_pd(t0, self.d[0]), _mm256_add_pd(t1, self.d[1])];
+        self.entry = second;
+        *index = index.wrapping_add_signed(s0).wrapping_add_signed(s1);
+    }
+
     /// The lanes outside `active` count no more: height factor +inf, the height taken at the
     /// exit (never 0: a border parameter is positive), so that their heights are +inf.
     #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
@@ -230,6 +322,16 @@ fn add(index: usize, count: u32, lowest: f32, obs: &mut [f32], minh: &mut [f32])
         let kept = *m;
         *m = if lowest < kept { lowest } else { kept };
     }
+}
+
+/// The lowest of the heights `p`, each rounded to f32, taken as the walk takes them.
+#[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+#[inline]
+fn lowest_of(p: __m256d) -> f32 {
+    let h = _mm256_cvtpd_ps(p);
+    // `minps` keeps its second operand unless the first is less: the walk's comparison.
+    let m = _mm_min_ps(h, _mm_movehl_ps(h, h));
+    _mm_cvtss_f32(_mm_min_ss(m, _mm_shuffle_ps::<0b01>(m, m)))
 }
 
 /// The lanes of a vector.
@@ -362,6 +464,13 @@ fn cast_group<const ZERO_OFFSET: bool>(
             index = index
                 .wrapping_add_signed(steps[0])
                 .wrapping_add_signed(steps[1]);
+            continue;
+        }
+        if corner == 0 && free[0] != 0 && free[1] != 0 && g.straddles(col, row) {
+            // The lanes pass on either side of a corner: two steps each, together again after.
+            g.straddle::<ZERO_OFFSET>([col, row], &mut index, steps, obs, minh, offset);
+            taken = [taken[0] + 1, taken[1] + 1];
+            out = 0;
             continue;
         }
         // Lanes that step differently: the most that step alike stay.
