@@ -126,16 +126,21 @@ impl Batch {
             let (k, z) = (usize::from(k), self.z[usize::from(k)]);
             super::add_ray::<ZERO_OFFSET, false>(&self.set_up.get(k), z, obs, minh, offset);
         }
-        // Each window of neighbours by length, so that a group's rays end nearer together.
-        // By insertion: `sort_unstable_by_key` took about 70 instructions more per ray here.
+        // Each window of neighbours by length, so that a group's rays end nearer together:
+        // each ray goes to its rank, the number of keys below its own (length, then the ray's
+        // place; the keys are distinct), which compiles to vector compares without a branch.
         for w in long[..n_long].chunks_mut(WINDOW) {
-            for i in 1..w.len() {
-                let mut j = i;
-                while j > 0 && steps[usize::from(w[j - 1])] > steps[usize::from(w[j])] {
-                    w.swap(j - 1, j);
-                    j -= 1;
-                }
+            let mut key = [u32::MAX; WINDOW];
+            for (key, &k) in key.iter_mut().zip(w.iter()) {
+                let len = steps[usize::from(k)].min(1 << 26) as u32;
+                *key = len << 5 | u32::from(k);
             }
+            let mut sorted = [0u8; WINDOW];
+            for &own in &key[..w.len()] {
+                let rank = key.iter().filter(|&&other| other < own).count();
+                sorted[rank % WINDOW] = (own & 31) as u8;
+            }
+            w.copy_from_slice(&sorted[..w.len()]);
         }
         for g in long[..n_long].chunks(LANES) {
             let mut rays = [self.set_up.get(0); LANES];
