@@ -21,7 +21,10 @@ pub const AVX2_FEATURES: &str = "avx2,fma,bmi1,bmi2,lzcnt,popcnt";
 
 /// Defines a function as written and, on x86-64, a copy of it under a second name compiled
 /// with [`AVX2_FEATURES`] (a safe `#[target_feature]` function: callable without `unsafe`
-/// from the other copies, with `unsafe` from anywhere else). Closures in its body are
+/// from the other copies, with `unsafe` from anywhere else). In a build for a CPU with
+/// AVX-512 (`-C target-cpu=native` on one), whose code needs it anyway, the copies also list
+/// `avx512f`, so that they can call exact mode's eight-lane groups (`exact::group`); every
+/// `_avx2` function elsewhere does the same. Closures in its body are
 /// compiled with the features too; functions it calls are only where they are inlined (mark
 /// them `#[inline(always)]`, or give them a copy of their own and call that from the copy).
 macro_rules! with_avx2_copy {
@@ -32,6 +35,7 @@ macro_rules! with_avx2_copy {
         $(#[$m])*
         #[cfg(target_arch = "x86_64")]
         #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+        #[cfg_attr(target_feature = "avx512f", target_feature(enable = "avx512f"))]
         $v fn $avx2 $($rest)*
     };
 }

@@ -223,6 +223,7 @@ where
     /// compiled without them, it takes `unsafe`.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+    #[cfg_attr(target_feature = "avx512f", target_feature(enable = "avx512f"))]
     pub fn compute_exact_avx2(exact_rays_avx2, compute_avx2)
     }
 
@@ -243,6 +244,7 @@ where
     /// compiled without them, it takes `unsafe`.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+    #[cfg_attr(target_feature = "avx512f", target_feature(enable = "avx512f"))]
     pub fn compute_polar_avx2(compute_avx2, add_scan_avx2, remap_avx2)
     }
 

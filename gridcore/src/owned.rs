@@ -141,6 +141,7 @@ impl OwnedMapper {
     /// ```
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+    #[cfg_attr(target_feature = "avx512f", target_feature(enable = "avx512f"))]
     pub fn compute_avx2(&mut self, points: &StridedPoints<'_>) -> Result<ScanStats, Error> {
         match &mut self.polar {
             Some((lut, grid)) => self.mapper.compute_polar_avx2(points, lut, grid),

@@ -243,6 +243,7 @@ impl<E: AsRef<[u32]> + Sync> ScanTask<'_, E> {
         /// [`Task::run`] compiled for AVX2 ([`crate::isa`]).
         #[cfg(target_arch = "x86_64")]
         #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+        #[cfg_attr(target_feature = "avx512f", target_feature(enable = "avx512f"))]
         fn run_avx2(compute_avx2, exact_part_avx2, add_scan_avx2, remap_cells_avx2)
     }
 }
@@ -289,6 +290,7 @@ exact_part! {
     /// [`exact_part()`] compiled for AVX2.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+    #[cfg_attr(target_feature = "avx512f", target_feature(enable = "avx512f"))]
     fn exact_part_avx2(exact_rays_in_passes_avx2, compute_avx2)
 }
 
@@ -459,6 +461,7 @@ impl<E: AsRef<[u32]> + Sync> RemapTask<'_, E> {
     /// [`Task::run`] compiled for AVX2 ([`crate::isa`]).
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+    #[cfg_attr(target_feature = "avx512f", target_feature(enable = "avx512f"))]
     fn run_avx2(&mut self) {
         if let RemapTask::Remap {
             lut,

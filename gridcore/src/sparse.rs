@@ -44,6 +44,7 @@ impl<'a> Sparse<'a> {
     /// [`Sparse::compute`] compiled for AVX2 ([`crate::isa`]).
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+    #[cfg_attr(target_feature = "avx512f", target_feature(enable = "avx512f"))]
     pub(crate) fn compute_avx2(&mut self, points: &StridedPoints<'_>) -> ScanStats {
         self.reset();
         let stats = self.bin_avx2(points);

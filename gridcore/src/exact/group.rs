@@ -1,4 +1,5 @@
-//! Rays walked side by side while they cross the same cells: exact mode's AVX2 copy.
+//! Rays walked side by side while they cross the same cells: exact mode's AVX2 copy (and
+//! AVX-512, where the build has it).
 //!
 //! Rays of nearly the same azimuth (neighbours in [`super::order`]'s order: the points of one
 //! sector, 0.0055 degrees wide on average) leave the sensor's cell together and cross the same
@@ -18,22 +19,16 @@
 //! A group's rays are neighbours of about the same length ([`WINDOW`]), so that they leave it
 //! at about the same cell.
 //!
+//! A group has [`LANES`] rays: four, the f64 lanes of an AVX2 vector, or eight in a build for a
+//! CPU with AVX-512 (`-C target-cpu=native` on one), one AVX-512 vector (`super::lanes`).
+//!
 //! On `scan_000.bin` (the peers' KITTI scan) about nine tenths of the cells that rays cross are
-//! crossed in groups, by 3.6 rays a step. `docs/performance-log.md`, "Exact mode's rays in
-//! groups" and "Groups across corners".
+//! crossed in groups, by 3.6 rays a step (6.2 with eight lanes). `docs/performance-log.md`,
+//! "Exact mode's rays in groups" and "Groups across corners".
 
+use super::lanes::{F64s, Mask, LANES};
 use super::walk::{self, Ray, State};
 use crate::geometry::{COLS, SENSOR_CELL};
-use core::arch::x86_64::{
-    __m256d, _mm256_add_pd, _mm256_blendv_pd, _mm256_castpd256_pd128, _mm256_castsi256_pd,
-    _mm256_cmp_pd, _mm256_cvtpd_ps, _mm256_extractf128_pd, _mm256_max_pd, _mm256_min_pd,
-    _mm256_movemask_pd, _mm256_mul_pd, _mm256_or_pd, _mm256_set1_pd, _mm256_setr_epi64x,
-    _mm256_setr_pd, _mm256_setzero_pd, _mm_cvtsd_f64, _mm_cvtss_f32, _mm_min_ps, _mm_min_ss,
-    _mm_movehl_ps, _mm_shuffle_ps, _mm_unpackhi_pd, _CMP_LT_OQ,
-};
-
-/// Rays in a group: the f64 lanes of an AVX2 vector.
-const LANES: usize = 4;
 
 /// Rays with fewer steps to their point's column and row walk alone: a group's set-up and a
 /// ray's leaving it cost more than such a ray's steps gain together.
@@ -43,7 +38,7 @@ const MIN_STEPS: u64 = 16;
 /// sectors' order): a group's rays then end nearer together, and fewer of its cells are
 /// crossed by its last ray alone. A wider window spreads a group's azimuths, and more groups
 /// part where a border passes between their rays.
-const WINDOW: usize = 16;
+const WINDOW: usize = 4 * LANES;
 
 /// Rays set up at a time.
 const BATCH: usize = walk::Rays::LEN;
@@ -71,6 +66,7 @@ impl Batch {
     /// The batch of the points `xyz` (at most [`BATCH`]; those beyond are left out; the rest
     /// of the batch is set up for the sensor's origin and not cast).
     #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+    #[cfg_attr(target_feature = "avx512f", target_feature(enable = "avx512f"))]
     #[inline]
     pub(super) fn new(xyz: impl Iterator<Item = [f32; 3]>) -> Self {
         let mut x = [0.0f32; BATCH];
@@ -91,6 +87,7 @@ impl Batch {
     /// Adds the rays to the planes (`ZERO_OFFSET` as in [`super::add_ray`]): the short ones
     /// alone, those down first, then the others [`LANES`] neighbours at a time.
     #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+    #[cfg_attr(target_feature = "avx512f", target_feature(enable = "avx512f"))]
     #[inline]
     pub(super) fn cast<const ZERO_OFFSET: bool>(
         &self,
@@ -160,11 +157,11 @@ impl Batch {
 /// the group, so that its height never counts), and which lanes take the height at a cell's
 /// exit (rays down, and the lanes outside).
 struct Group {
-    t: [__m256d; 2],
-    d: [__m256d; 2],
-    entry: __m256d,
-    zf: __m256d,
-    at_exit: __m256d,
+    t: [F64s; 2],
+    d: [F64s; 2],
+    entry: F64s,
+    zf: F64s,
+    at_exit: Mask,
 }
 
 impl Group {
@@ -172,47 +169,46 @@ impl Group {
     /// at the entry for rays up, at the exit for rays down (and for the lanes outside the
     /// group, whose heights are +inf), before rounding to f32.
     #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+    #[cfg_attr(target_feature = "avx512f", target_feature(enable = "avx512f"))]
     #[inline]
-    fn heights<const ZERO_OFFSET: bool>(
-        &self,
-        entry: __m256d,
-        exit: __m256d,
-        offset: f64,
-    ) -> __m256d {
-        let t = _mm256_blendv_pd(entry, exit, self.at_exit);
-        let p = _mm256_mul_pd(self.zf, t);
+    fn heights<const ZERO_OFFSET: bool>(&self, entry: F64s, exit: F64s, offset: f64) -> F64s {
+        let p = self.zf.mul(entry.select(exit, self.at_exit));
         if ZERO_OFFSET {
             p
         } else {
-            _mm256_add_pd(_mm256_set1_pd(offset), p)
+            F64s::splat(offset).add(p)
         }
     }
 
     /// The lowest of the lanes' heights at their entries (rays up) or at the borders `exit`
     /// (rays down), rounded to f32 and taken as the walk takes them.
     #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+    #[cfg_attr(target_feature = "avx512f", target_feature(enable = "avx512f"))]
     #[inline]
-    fn lowest<const ZERO_OFFSET: bool>(&self, exit: __m256d, offset: f64) -> f32 {
-        lowest_of(self.heights::<ZERO_OFFSET>(self.entry, exit, offset))
+    fn lowest<const ZERO_OFFSET: bool>(&self, exit: F64s, offset: f64) -> f32 {
+        self.heights::<ZERO_OFFSET>(self.entry, exit, offset)
+            .lowest_f32()
     }
 
     /// The lanes whose next border is along the columns (`A` = 0) or the rows (1).
     #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+    #[cfg_attr(target_feature = "avx512f", target_feature(enable = "avx512f"))]
     #[inline]
     fn next_along<const A: usize>(&self) -> u32 {
-        _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(self.t[A], self.t[1 - A])) as u32
+        self.t[A].lt(self.t[1 - A]).bits()
     }
 
     /// A step along axis `A` (0: columns, 1: rows; both at a corner) for every lane.
     #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+    #[cfg_attr(target_feature = "avx512f", target_feature(enable = "avx512f"))]
     #[inline]
     fn step(&mut self, [col, row]: [bool; 2]) {
         self.entry = if col { self.t[0] } else { self.t[1] };
         if col {
-            self.t[0] = _mm256_add_pd(self.t[0], self.d[0]);
+            self.t[0] = self.t[0].add(self.d[0]);
         }
         if row {
-            self.t[1] = _mm256_add_pd(self.t[1], self.d[1]);
+            self.t[1] = self.t[1].add(self.d[1]);
         }
     }
 
@@ -220,6 +216,7 @@ impl Group {
     /// next border is along `A` and `free[A]` steps are left: cell `index` gets their `count`
     /// and lowest height, and `index` moves by `step`. Whether the step was taken.
     #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+    #[cfg_attr(target_feature = "avx512f", target_feature(enable = "avx512f"))]
     #[inline]
     #[allow(clippy::too_many_arguments)]
     fn step_along<const ZERO_OFFSET: bool, const A: usize>(
@@ -254,12 +251,11 @@ impl Group {
     /// the rows, and each of `row`, one row on, along the columns, so that both reach the
     /// cell diagonally on after two steps.
     #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+    #[cfg_attr(target_feature = "avx512f", target_feature(enable = "avx512f"))]
     #[inline]
     fn straddles(&self, col: u32, row: u32) -> bool {
-        let t0 = _mm256_add_pd(self.t[0], self.d[0]);
-        let t1 = _mm256_add_pd(self.t[1], self.d[1]);
-        let col_then_row = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(self.t[1], t0)) as u32;
-        let row_then_col = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(self.t[0], t1)) as u32;
+        let col_then_row = self.t[1].lt(self.t[0].add(self.d[0])).bits();
+        let row_then_col = self.t[0].lt(self.t[1].add(self.d[1])).bits();
         col_then_row & col == col && row_then_col & row == row
     }
 
@@ -270,6 +266,7 @@ impl Group {
     /// between at the larger, and both parameters advance once. `index` moves diagonally by
     /// `steps`.
     #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+    #[cfg_attr(target_feature = "avx512f", target_feature(enable = "avx512f"))]
     #[inline]
     #[allow(clippy::too_many_arguments)]
     fn straddle<const ZERO_OFFSET: bool>(
@@ -283,8 +280,8 @@ impl Group {
     ) {
         let [t0, t1] = self.t;
         // No lane of `col | row` is at a corner (t0 == t1), so these are plain choices.
-        let first = _mm256_min_pd(t0, t1);
-        let second = _mm256_max_pd(t0, t1);
+        let first = t0.min(t1);
+        let second = t0.max(t1);
         let count = (col | row).count_ones();
         add(
             *index,
@@ -294,14 +291,14 @@ impl Group {
             minh,
         );
         let p = self.heights::<ZERO_OFFSET>(first, second, offset);
-        let inf = _mm256_set1_pd(f64::INFINITY);
-        let along_col = _mm256_cmp_pd::<_CMP_LT_OQ>(t0, t1);
+        let inf = F64s::splat(f64::INFINITY);
+        let along_col = t0.lt(t1);
         let (by_col, by_row) = (index.wrapping_add_signed(s0), index.wrapping_add_signed(s1));
-        let p_col = _mm256_blendv_pd(inf, p, along_col);
-        let p_row = _mm256_blendv_pd(p, inf, along_col);
-        add(by_col, col.count_ones(), lowest_of(p_col), obs, minh);
-        add(by_row, row.count_ones(), lowest_of(p_row), obs, minh);
-        self.t = [_mm256_add_pd(t0, self.d[0]), _mm256_add_pd(t1, self.d[1])];
+        let p_col = inf.select(p, along_col);
+        let p_row = p.select(inf, along_col);
+        add(by_col, col.count_ones(), p_col.lowest_f32(), obs, minh);
+        add(by_row, row.count_ones(), p_row.lowest_f32(), obs, minh);
+        self.t = [t0.add(self.d[0]), t1.add(self.d[1])];
         self.entry = second;
         *index = index.wrapping_add_signed(s0).wrapping_add_signed(s1);
     }
@@ -309,13 +306,12 @@ impl Group {
     /// The lanes outside `active` count no more: height factor +inf, the height taken at the
     /// exit (never 0: a border parameter is positive), so that their heights are +inf.
     #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+    #[cfg_attr(target_feature = "avx512f", target_feature(enable = "avx512f"))]
     #[inline]
     fn retire_all_but(&mut self, active: u32) {
-        let gone = |l: usize| -i64::from(active & (1 << l) == 0);
-        let gone = _mm256_setr_epi64x(gone(0), gone(1), gone(2), gone(3));
-        let gone = _mm256_castsi256_pd(gone);
-        self.zf = _mm256_blendv_pd(self.zf, _mm256_set1_pd(f64::INFINITY), gone);
-        self.at_exit = _mm256_or_pd(self.at_exit, gone);
+        let gone = Mask::from_bits(!active);
+        self.zf = self.zf.select(F64s::splat(f64::INFINITY), gone);
+        self.at_exit = self.at_exit.or(gone);
     }
 }
 
@@ -329,33 +325,11 @@ fn add(index: usize, count: u32, lowest: f32, obs: &mut [f32], minh: &mut [f32])
     }
 }
 
-/// The lowest of the heights `p`, each rounded to f32, taken as the walk takes them.
-#[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
-#[inline]
-fn lowest_of(p: __m256d) -> f32 {
-    let h = _mm256_cvtpd_ps(p);
-    // `minps` keeps its second operand unless the first is less: the walk's comparison.
-    let m = _mm_min_ps(h, _mm_movehl_ps(h, h));
-    _mm_cvtss_f32(_mm_min_ss(m, _mm_shuffle_ps::<0b01>(m, m)))
-}
-
-/// The lanes of a vector.
-#[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
-#[inline]
-fn f64s(v: __m256d) -> [f64; LANES] {
-    let (lo, hi) = (_mm256_castpd256_pd128(v), _mm256_extractf128_pd::<1>(v));
-    [
-        _mm_cvtsd_f64(lo),
-        _mm_cvtsd_f64(_mm_unpackhi_pd(lo, lo)),
-        _mm_cvtsd_f64(hi),
-        _mm_cvtsd_f64(_mm_unpackhi_pd(hi, hi)),
-    ]
-}
-
 /// Walks the rays `rays[l]` to heights `z[l]` of the lanes `live` together while they cross
 /// the same cells, and each on alone from where it leaves the group: one transmission and the
 /// lowest height of each ray in every cell it passes.
 #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+#[cfg_attr(target_feature = "avx512f", target_feature(enable = "avx512f"))]
 #[inline]
 fn cast_group<const ZERO_OFFSET: bool>(
     rays: &[Ray; LANES],
@@ -368,14 +342,19 @@ fn cast_group<const ZERO_OFFSET: bool>(
     let first = live.trailing_zeros() as usize % LANES;
     let step = rays[first].step;
     let s = rays.map(|r| r.start());
-    let pd = |f: &dyn Fn(usize) -> f64| _mm256_setr_pd(f(0), f(1), f(2), f(3));
     let mut g = Group {
-        t: [pd(&|l| s[l].t_max[0]), pd(&|l| s[l].t_max[1])],
-        d: [pd(&|l| rays[l].t_delta[0]), pd(&|l| rays[l].t_delta[1])],
-        entry: _mm256_setzero_pd(),
-        zf: pd(&|l| f64::from(z[l]) + 0.0),
+        t: [
+            F64s::from_fn(|l| s[l].t_max[0]),
+            F64s::from_fn(|l| s[l].t_max[1]),
+        ],
+        d: [
+            F64s::from_fn(|l| rays[l].t_delta[0]),
+            F64s::from_fn(|l| rays[l].t_delta[1]),
+        ],
+        entry: F64s::splat(0.0),
+        zf: F64s::from_fn(|l| f64::from(z[l]) + 0.0),
         // Going down, a cell's lowest height is at its exit, else at its entry.
-        at_exit: _mm256_cmp_pd::<_CMP_LT_OQ>(pd(&|l| f64::from(z[l])), _mm256_setzero_pd()),
+        at_exit: F64s::from_fn(|l| f64::from(z[l])).lt(F64s::splat(0.0)),
     };
     // The steps each lane has left along each axis before its point's column or row, at the
     // start; the group's steps along each.
@@ -391,7 +370,7 @@ fn cast_group<const ZERO_OFFSET: bool>(
     let mut index = SENSOR_CELL.linear();
     loop {
         if out != 0 {
-            let (t0, t1, entry) = (f64s(g.t[0]), f64s(g.t[1]), f64s(g.entry));
+            let (t0, t1, entry) = (g.t[0].to_array(), g.t[1].to_array(), g.entry.to_array());
             for l in lanes(out) {
                 let state = State {
                     index,

@@ -8,6 +8,11 @@
 
 #[cfg(target_arch = "x86_64")]
 mod group;
+#[cfg(all(target_arch = "x86_64", not(target_feature = "avx512f")))]
+mod lanes;
+#[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+#[path = "lanes512.rs"]
+mod lanes;
 pub(crate) mod order;
 mod walk;
 
@@ -142,6 +147,7 @@ exact_passes! {
 exact_passes! {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+    #[cfg_attr(target_feature = "avx512f", target_feature(enable = "avx512f"))]
     fn exact_rays_avx2, exact_rays_in_passes_avx2(by_azimuth_avx2, cast_avx2)
 }
 
@@ -172,6 +178,7 @@ fn cast<W: Word>(rays: &[[W; 3]], obs: &mut [f32], minh: &mut [f32], offset: f64
 /// side by side in vectors ([`group`]): the same planes.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+#[cfg_attr(target_feature = "avx512f", target_feature(enable = "avx512f"))]
 #[inline(never)]
 fn cast_avx2<W: Word>(rays: &[[W; 3]], obs: &mut [f32], minh: &mut [f32], offset: f64) {
     let n = obs.len().min(minh.len());

@@ -151,6 +151,7 @@ impl<B: AsRef<[f32]> + AsMut<[f32]>> PolarGrid<B> {
     /// [`PolarGrid::add_scan`] compiled for AVX2 ([`crate::isa`]).
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+    #[cfg_attr(target_feature = "avx512f", target_feature(enable = "avx512f"))]
     pub(crate) fn add_scan_avx2(&mut self, points: &StridedPoints<'_>, height_offset: f32) {
         let Parts { bins, tables } = self.parts();
         add_scan_avx2(bins, &tables, points, height_offset);
@@ -170,6 +171,7 @@ impl<B: AsRef<[f32]> + AsMut<[f32]>> PolarGrid<B> {
     /// [`PolarGrid::remap`] compiled for AVX2 ([`crate::isa`]).
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+    #[cfg_attr(target_feature = "avx512f", target_feature(enable = "avx512f"))]
     pub(crate) fn remap_avx2<E: AsRef<[u32]>>(
         &mut self,
         lut: &PolarLut<E>,
@@ -215,6 +217,7 @@ pub(crate) fn add_scan(
 /// [`add_scan`] compiled for AVX2 ([`crate::isa`]).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+#[cfg_attr(target_feature = "avx512f", target_feature(enable = "avx512f"))]
 pub(crate) fn add_scan_avx2(
     bins: &mut [f32],
     tables: &Tables<'_>,

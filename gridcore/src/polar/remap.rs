@@ -50,6 +50,7 @@ pub(crate) fn remap_cells<E: AsRef<[u32]>>(
 /// The hint changes no value.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+#[cfg_attr(target_feature = "avx512f", target_feature(enable = "avx512f"))]
 pub(crate) fn remap_cells_avx2<E: AsRef<[u32]>>(
     lut: &PolarLut<E>,
     values: &[f32],
