@@ -43,6 +43,9 @@ const WINDOW: usize = 4 * LANES;
 /// Rays set up at a time.
 const BATCH: usize = walk::Rays::LEN;
 
+// The windows' keys hold a ray's place in its batch in their low 5 bits.
+const _: () = assert!(BATCH <= 32 && WINDOW <= BATCH);
+
 /// The lanes of `m`, lowest first.
 #[inline(always)]
 fn lanes(mut m: u32) -> impl Iterator<Item = usize> {
@@ -124,8 +127,9 @@ impl Batch {
             super::add_ray::<ZERO_OFFSET, false>(&self.set_up.get(k), z, obs, minh, offset);
         }
         // Each window of neighbours by length, so that a group's rays end nearer together:
-        // each ray goes to its rank, the number of keys below its own (length, then the ray's
-        // place; the keys are distinct), which compiles to vector compares without a branch.
+        // each ray goes to its rank, the number of keys below its own (its length, then its
+        // place in the batch in the low 5 bits, so the keys are distinct; the window's unused
+        // keys are above all), which compiles to vector compares without a branch.
         for w in long[..n_long].chunks_mut(WINDOW) {
             let mut key = [u32::MAX; WINDOW];
             for (key, &k) in key.iter_mut().zip(w.iter()) {
