@@ -104,12 +104,11 @@ impl F64s {
     #[inline]
     pub(super) fn to_array(self) -> [f64; LANES] {
         let mut out = [0.0; LANES];
-        for h in 0..2 {
-            let v = if h == 0 {
-                _mm512_extractf64x4_pd::<0>(self.0)
-            } else {
-                _mm512_extractf64x4_pd::<1>(self.0)
-            };
+        let halves = [
+            _mm512_extractf64x4_pd::<0>(self.0),
+            _mm512_extractf64x4_pd::<1>(self.0),
+        ];
+        for (h, v) in halves.into_iter().enumerate() {
             let (lo, hi) = (_mm256_castpd256_pd128(v), _mm256_extractf128_pd::<1>(v));
             out[4 * h] = _mm_cvtsd_f64(lo);
             out[4 * h + 1] = _mm_cvtsd_f64(_mm_unpackhi_pd(lo, lo));
