@@ -20,7 +20,13 @@ pub struct Rayon;
 impl gridcore::Parallel for Rayon {
     fn run_tasks<T: gridcore::Task>(&self, tasks: &mut [T]) {
         use rayon::prelude::*;
-        tasks.par_iter_mut().for_each(|t| run_task(t));
+        // A task at a time: rayon would otherwise give each thread a run of consecutive tasks
+        // (the halves of a polar scan's remap bands), and a thread whose run went faster would
+        // wait for the other's instead of taking its next band.
+        tasks
+            .par_iter_mut()
+            .with_max_len(1)
+            .for_each(|t| run_task(t));
     }
 }
 

@@ -3,7 +3,7 @@
 //!
 //! gridcore starts no thread: the caller hands it a [`Parallel`] (e.g. rayon's `par_iter_mut`
 //! over the tasks, or scoped threads), and gridcore gives it a slice of [`Task`]s per phase,
-//! each holding disjoint parts of the caller's buffers (no locks, no atomics):
+//! each holding disjoint parts of the caller's buffers (no locks; one flag, below):
 //!
 //! - exact mode: (1) `parts` tasks, each the rays of its share of the points into dense planes
 //!   of its own (the mapper's for the first, `extra` storage for the others); the first also
@@ -16,10 +16,12 @@
 //!   into the polar grid's plane, which it clears first); (2) the remap, by bands of
 //!   cells. The rays and the suffix pass take less time than the sparse layers, so the first
 //!   phase would not end sooner with the rays split too, and a split would add a merge of bin
-//!   planes. Instead, when `parts > 1`, the ray task goes on to remap the first sixteenth of
-//!   the cells in phase 1, and phase 2 remaps the rest, by `4 * parts` bands (at most
-//!   [`MAX_PARTS`]) of about equal work (table entries and cells), which the threads take as
-//!   they get free.
+//!   planes. Instead the ray task goes on to remap cells, a few table groups at a time from
+//!   the first, until the sparse task says it has finished (a flag between the two tasks of
+//!   the phase, its one shared value: which cells the first phase remaps changes no value, so
+//!   the flag's timing cannot change the layers). Phase 2 remaps the rest, by `4 * parts`
+//!   bands (at most [`MAX_PARTS`]) of about equal work (table entries and cells), which the
+//!   threads take as they get free.
 //!
 //! Why the result equals the single-threaded one bit for bit: a ray's contributions are whole
 //! counts (exact in `f32` far beyond any scan) and minima, and neither depends on the order
@@ -42,15 +44,11 @@ use crate::polar::{add_scan_avx2, remap_cells_avx2};
 use crate::sparse::Sparse;
 use crate::{Error, Mode};
 use core::ops::Range;
+use core::sync::atomic::{AtomicBool, Ordering};
 
-/// The share of the remap's table groups that the polar ray task does in phase 1 when a scan
-/// is split (numerator, denominator), to fill the time the sparse layers take longer. How much
-/// longer depends on the CPU and on the code: on a Zen 2 VM, with the AVX2 copies, an eighth
-/// did best and a sixth to none were within the noise; on a Zen 5 VM, with phase 2's bands
-/// balanced by work, an eighth made the ray task the longer one, and a sixteenth or none
-/// were about 3 % faster (the measurements: `docs/performance-log.md`, "The early remap's
-/// share", "The early remap retuned" and "The remap's bands by work").
-const EARLY_REMAP: (usize, usize) = (1, 16);
+/// Table groups that the polar ray task remaps between two looks at the sparse task's flag in
+/// phase 1 (1024 cells, a few microseconds of work).
+const EARLY_STEP: usize = 4;
 
 /// Bands of the polar remap per part in phase 2: more tasks than threads, so that a thread
 /// whose bands went faster takes the next one, whatever the first phase left uneven.
@@ -155,10 +153,13 @@ fn split_sized<'a, T>(mut v: &'a mut [T], sizes: &[usize], out: &mut [&'a mut [T
 
 /// Phase 1: the sparse layers, or the rays of one run of points.
 enum ScanTask<'a, E = [u32; 0]> {
+    /// The sparse layers of all points (polar mode); then sets the flag `done` (see
+    /// [`ScanTask::PolarRays`]).
     Sparse {
         sparse: Sparse<'a>,
         points: StridedPoints<'a>,
         stats: ScanStats,
+        done: &'a AtomicBool,
     },
     /// The rays of the chunks of `points` that [`exact_share`] gives this part, into its
     /// planes, which it fills whole, the points sorted by azimuth in `space`; then, when it
@@ -172,9 +173,11 @@ enum ScanTask<'a, E = [u32; 0]> {
         minh: &'a mut [f32],
         offset: f64,
     },
-    /// All rays into the polar grid's plane, then its suffix pass, then the remap of the first
-    /// band of cells (`obs`, `minh`: whole table groups; empty on one thread). Clears the plane
-    /// first (it keeps the last scan's bin values).
+    /// All rays into the polar grid's plane, then its suffix pass, then the remap of the
+    /// cells (`obs`, `minh`: all of them), [`EARLY_STEP`] table groups at a time from the
+    /// first, until the sparse task's flag `done` is set (at once, when it was set before the
+    /// suffix pass ended) or every cell is remapped; `remapped` counts the groups done. Clears
+    /// the plane first (it keeps the last scan's bin values).
     PolarRays {
         points: StridedPoints<'a>,
         bins: &'a mut [f32],
@@ -183,6 +186,8 @@ enum ScanTask<'a, E = [u32; 0]> {
         lut: &'a PolarLut<E>,
         obs: &'a mut [f32],
         minh: &'a mut [f32],
+        done: &'a AtomicBool,
+        remapped: usize,
     },
     Done,
 }
@@ -198,7 +203,13 @@ macro_rules! scan_task_steps {
                     sparse,
                     points,
                     stats,
-                } => *stats = sparse.$sparse(points),
+                    done,
+                } => {
+                    *stats = sparse.$sparse(points);
+                    // Relaxed: the flag only tells the ray task to stop remapping; no value
+                    // passes through it (the phase's end orders everything else).
+                    done.store(true, Ordering::Relaxed);
+                }
                 ScanTask::ExactRays {
                     points,
                     runs,
@@ -215,10 +226,18 @@ macro_rules! scan_task_steps {
                     lut,
                     obs,
                     minh,
+                    done,
+                    remapped,
                 } => {
                     $add_scan(bins, tables, points, *height_offset);
-                    if !obs.is_empty() {
-                        $remap(lut, bins, 0, obs, minh);
+                    let step = EARLY_STEP * GROUP_CELLS;
+                    let steps = obs.chunks_mut(step).zip(minh.chunks_mut(step));
+                    for (o, m) in steps {
+                        if done.load(Ordering::Relaxed) {
+                            break;
+                        }
+                        $remap(lut, bins, *remapped, o, m);
+                        *remapped += o.len().div_ceil(GROUP_CELLS);
                     }
                 }
                 ScanTask::Done => {}
@@ -624,22 +643,15 @@ where
             tables,
         } = grid.parts();
         let plane = plane.get_mut(..len).ok_or(Error::BufferTooShort)?;
-        // Phase 1: the sparse layers beside the rays, the suffix pass and, on more than one
-        // thread, the remap of the first cells, which fill the time the sparse layers take
-        // longer.
-        let groups = obs.len() / GROUP_CELLS;
-        let early = if parts > 1 {
-            groups * EARLY_REMAP.0 / EARLY_REMAP.1
-        } else {
-            0
-        };
-        let (early_obs, obs) = obs.split_at_mut((early * GROUP_CELLS).min(obs.len()));
-        let (early_minh, minh) = minh.split_at_mut(early_obs.len().min(minh.len()));
+        // Phase 1: the sparse layers beside the rays, the suffix pass and the remap of the
+        // first cells until the sparse layers are done.
+        let done = AtomicBool::new(false);
         let mut tasks = [
             ScanTask::Sparse {
                 sparse,
                 points: *points,
                 stats: ScanStats::default(),
+                done: &done,
             },
             ScanTask::PolarRays {
                 points: *points,
@@ -647,17 +659,28 @@ where
                 tables,
                 height_offset,
                 lut,
-                obs: early_obs,
-                minh: early_minh,
+                obs,
+                minh,
+                done: &done,
+                remapped: 0,
             },
         ];
         parallel.run_tasks(&mut tasks);
-        let [ScanTask::Sparse { sparse, stats, .. }, _] = tasks else {
+        let [ScanTask::Sparse { sparse, stats, .. }, ScanTask::PolarRays {
+            bins,
+            obs,
+            minh,
+            remapped: early,
+            ..
+        }] = tasks
+        else {
             return Err(Error::InvalidConfig);
         };
         let touched = sparse.touched();
+        let (_, obs) = obs.split_at_mut((early * GROUP_CELLS).min(obs.len()));
+        let (_, minh) = minh.split_at_mut((early * GROUP_CELLS).min(minh.len()));
         // Phase 2: the remap by bands of cells.
-        let values = &*plane;
+        let values = &*bins;
         {
             let mut obs_bands: [&mut [f32]; MAX_PARTS] = Default::default();
             let mut min_bands: [&mut [f32]; MAX_PARTS] = Default::default();

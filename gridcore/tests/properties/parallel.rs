@@ -4,10 +4,12 @@
 
 use super::strategies::{height_offset, kitti_bytes, point_set};
 use super::{bits, lut, mapper};
-use gridcore::{GridMapper, Mode, Parallel, PolarGrid, StridedPoints, Task};
+use gridcore::{GridMapper, Mode, Parallel, PolarGrid, Sequential, StridedPoints, Task};
 use proptest::prelude::*;
 
 /// Runs each phase's tasks last to first: a result that depended on task order would differ.
+/// (In polar mode the ray task then runs before the sparse task and remaps every cell in the
+/// first phase.)
 struct Reversed;
 
 impl Parallel for Reversed {
@@ -18,7 +20,8 @@ impl Parallel for Reversed {
     }
 }
 
-/// Runs each task on a thread of its own.
+/// Runs each task on a thread of its own (in polar mode the ray task remaps cells in the
+/// first phase until the sparse task, beside it, has finished: some, none or all).
 struct Threads;
 
 impl Parallel for Threads {
@@ -82,6 +85,9 @@ proptest! {
         let want = single.layers().as_slice().to_vec();
         for (name, (stats, got)) in [
             ("reversed", in_parts(mode, offset, &s0, &s1, parts, &Reversed)),
+            // First to last: in polar mode the sparse task first, so that the ray task remaps
+            // no cell in the first phase.
+            ("sequential", in_parts(mode, offset, &s0, &s1, parts, &Sequential)),
             ("threads", in_parts(mode, offset, &s0, &s1, parts, &Threads)),
         ] {
             prop_assert_eq!(stats, want_stats);
@@ -141,6 +147,11 @@ fn a_large_scan_in_parts_equals_the_single_threaded_call() {
         for (parts, name, (stats, got)) in [
             (2, "threads", in_parts(mode, 1.73, &s0, &s1, 2, &Threads)),
             (3, "reversed", in_parts(mode, 1.73, &s0, &s1, 3, &Reversed)),
+            (
+                2,
+                "sequential",
+                in_parts(mode, 1.73, &s0, &s1, 2, &Sequential),
+            ),
             (16, "threads", in_parts(mode, 1.73, &s0, &s1, 16, &Threads)),
         ] {
             assert_eq!(stats, want_stats, "{parts} parts ({name}, {mode:?})");
