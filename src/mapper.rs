@@ -18,15 +18,30 @@ pub fn build_lut(config: PolarConfig) -> Result<SharedLut> {
 pub struct Rayon;
 
 impl gridcore::Parallel for Rayon {
+    /// The tasks in their order, each to the next thread that gets free (the calling one and
+    /// one job per other thread of the pool take them from one queue): so a thread whose tasks
+    /// went faster takes the next, and the last tasks of a phase, which gridcore makes the
+    /// smallest, are the last to start. (rayon's own `par_iter_mut` gives each thread a run of
+    /// consecutive tasks, and a thread whose run went faster waited for the other's.)
     fn run_tasks<T: gridcore::Task>(&self, tasks: &mut [T]) {
-        use rayon::prelude::*;
-        // A task at a time: rayon would otherwise give each thread a run of consecutive tasks
-        // (the halves of a polar scan's remap bands), and a thread whose run went faster would
-        // wait for the other's instead of taking its next band.
-        tasks
-            .par_iter_mut()
-            .with_max_len(1)
-            .for_each(|t| run_task(t));
+        let helpers = rayon::current_num_threads()
+            .min(tasks.len())
+            .saturating_sub(1);
+        let queue = std::sync::Mutex::new(tasks.iter_mut());
+        let work = || loop {
+            // A task's panic is rayon's to pass on; the queue stays usable for the others.
+            let next = queue.lock().unwrap_or_else(|e| e.into_inner()).next();
+            match next {
+                Some(t) => run_task(t),
+                None => break,
+            }
+        };
+        rayon::scope(|s| {
+            for _ in 0..helpers {
+                s.spawn(|_| work());
+            }
+            work();
+        });
     }
 }
 

@@ -20,8 +20,9 @@
 //!   the first, until the sparse task says it has finished (a flag between the two tasks of
 //!   the phase, its one shared value: which cells the first phase remaps changes no value, so
 //!   the flag's timing cannot change the layers). Phase 2 remaps the rest, by `4 * parts`
-//!   bands (at most [`MAX_PARTS`]) of about equal work (table entries and cells), which the
-//!   threads take as they get free.
+//!   bands (at most [`MAX_PARTS`]) of shrinking work (table entries and cells; see
+//!   `PolarLut::remap_bands`), which the threads take in order as they get free, so that
+//!   the last to start are the smallest.
 //!
 //! Why the result equals the single-threaded one bit for bit: a ray's contributions are whole
 //! counts (exact in `f32` far beyond any scan) and minima, and neither depends on the order
@@ -51,7 +52,9 @@ use core::sync::atomic::{AtomicBool, Ordering};
 const EARLY_STEP: usize = 4;
 
 /// Bands of the polar remap per part in phase 2: more tasks than threads, so that a thread
-/// whose bands went faster takes the next one, whatever the first phase left uneven.
+/// whose bands went faster takes the next one, whatever the first phase left uneven; each
+/// smaller than the one before, so that a thread that ends first waits at most about one small
+/// band for the others.
 const REMAP_BANDS_PER_PART: usize = 4;
 
 /// Most parts one scan may be split into.
@@ -684,7 +687,7 @@ where
         {
             let mut obs_bands: [&mut [f32]; MAX_PARTS] = Default::default();
             let mut min_bands: [&mut [f32]; MAX_PARTS] = Default::default();
-            // Bands of whole groups of the table, of about equal work.
+            // Bands of whole groups of the table, of shrinking work.
             let b = (REMAP_BANDS_PER_PART * parts).clamp(1, MAX_PARTS);
             let mut sizes = [0usize; MAX_PARTS];
             lut.remap_bands(early, obs.len(), &mut sizes[..b]);

@@ -84,9 +84,12 @@ impl<E: AsRef<[u32]>> PolarLut<E> {
     /// The cells of each of `out.len()` bands of the remap of the `cells` cells from group
     /// `first` on, into `out` (the parallel remap's bands). The bands are whole groups (the
     /// one that reaches the grid's last, partial group takes it; any after it are empty) of
-    /// about equal work by [`PolarLut::work_before`]: each ends at the first group border
-    /// where the work from `first` reaches its share. (Bands of equal cells were up to 1.7x
-    /// apart: the cells about the sensor's row overlap more polar bins.)
+    /// shrinking work by [`PolarLut::work_before`]: of `n` bands, band `k` (from 0) has a share
+    /// `(n - k) / (1 + 2 + ... + n)` of the work, and each ends at the first group border where
+    /// the work from `first` reaches its bands' shares. The threads take the bands in order, so
+    /// the last to start are the smallest, and a thread that ends first waits at most about
+    /// one small band for the others. (Bands of equal cells were up to 1.7x apart in work: the
+    /// cells about the sensor's row overlap more polar bins.)
     pub(crate) fn remap_bands(&self, first: usize, cells: usize, out: &mut [usize]) {
         let n = out.len() as u64;
         let end = first + cells.div_ceil(GROUP_CELLS);
@@ -99,7 +102,9 @@ impl<E: AsRef<[u32]>> PolarLut<E> {
                 *size = left;
                 break;
             }
-            let share = start_work + total * (k as u64 + 1) / n;
+            // The shares of bands 0..=k: (n + (n - 1) + ... + (n - k)) / (n (n + 1) / 2).
+            let k = k as u64;
+            let share = start_work + total * (k + 1) * (2 * n - k) / (n * (n + 1));
             let mut stop = at;
             while stop < end && self.work_before(stop) < share {
                 stop += 1;

@@ -289,7 +289,7 @@ fn std_and_libm_square_roots_give_the_same_bits() {
 }
 
 #[test]
-fn remap_bands_are_whole_groups_of_about_equal_work() {
+fn remap_bands_are_whole_groups_of_shrinking_work() {
     let cfg = PolarConfig::default();
     let len = PolarLut::<&[u32]>::required_len(cfg).unwrap();
     let lut = PolarLut::build(vec![0u32; len], cfg).unwrap();
@@ -319,12 +319,23 @@ fn remap_bands_are_whole_groups_of_about_equal_work() {
                 at = next;
             }
             assert_eq!(at, groups);
-            let total = work(first, groups);
-            let fair = total / n as u64;
+            // Band k's share of the work, (n - k) / (1 + 2 + ... + n), written from its
+            // definition: the work of the bands before and of band k, each to within the
+            // heaviest group (the borders are whole groups), or two for the band's two ends.
+            let total = work(first, groups) as f64;
+            let sum: usize = (1..=n).sum();
+            let mut before = 0.0;
             for (k, &w) in works.iter().enumerate() {
+                let want = total * (n - k) as f64 / sum as f64;
                 assert!(
-                    w.abs_diff(fair) <= heaviest + 1,
-                    "band {k} of {n} from {first}: {w} against {fair} ({heaviest})"
+                    (w as f64 - want).abs() <= 2.0 * (heaviest + 1) as f64,
+                    "band {k} of {n} from {first}: {w} against {want} ({heaviest})"
+                );
+                before += want;
+                let done = works[..=k].iter().sum::<u64>() as f64;
+                assert!(
+                    (done - before).abs() <= (heaviest + 1) as f64,
+                    "bands 0..={k} of {n} from {first}: {done} against {before}"
                 );
             }
         }
