@@ -12,14 +12,14 @@
 //!   each part a range of runs, so that every part has rays from the whole scan (a scan stored
 //!   ring by ring has its long rays in some rings) and neighbouring rays stay together.
 //!   (2) the other parts' planes merged into the first, by bands of cells.
-//! - polar mode: (1) the sparse layers (one task) beside all rays and the suffix pass (one task,
-//!   into the polar grid's plane, which it clears first); (2) the remap, by bands of
-//!   cells. The rays and the suffix pass take less time than the sparse layers, so the first
-//!   phase would not end sooner with the rays split too, and a split would add a merge of bin
-//!   planes. Instead the ray task goes on to remap cells, a few table groups at a time from
-//!   the first, until the sparse task says it has finished (a flag between the two tasks of
-//!   the phase, its one shared value: which cells the first phase remaps changes no value, so
-//!   the flag's timing cannot change the layers). Phase 2 remaps the rest, by `4 * parts`
+//! - polar mode: (1) all rays and the suffix pass (one task, into the polar grid's plane,
+//!   which it clears first) beside the sparse layers (one task); (2) the remap, by bands of
+//!   cells. Splitting the rays would add a merge of bin planes. Instead the ray task goes on to
+//!   remap cells, a few table groups at a time from the first, until the sparse task says it
+//!   has finished (a flag between the two tasks of the phase, its one shared value: which cells
+//!   the first phase remaps changes no value, so the flag's timing cannot change the layers).
+//!   The ray task comes first, so that an executor that starts the tasks in order starts the
+//!   longer chain (rays, suffix pass, remap) on time. Phase 2 remaps the rest, by `4 * parts`
 //!   bands (at most [`MAX_PARTS`]) of shrinking work (table entries and cells; see
 //!   `PolarLut::remap_bands`), which the threads take in order as they get free, so that
 //!   the last to start are the smallest.
@@ -647,15 +647,12 @@ where
         } = grid.parts();
         let plane = plane.get_mut(..len).ok_or(Error::BufferTooShort)?;
         // Phase 1: the sparse layers beside the rays, the suffix pass and the remap of the
-        // first cells until the sparse layers are done.
+        // first cells until the sparse layers are done. The ray task first: an executor that
+        // starts the tasks in order (the calling thread first, as semgrid's and the C ABI's
+        // do) starts it on time, and the phase waits for it; a sparse task that starts late
+        // only leaves the ray task more cells to remap.
         let done = AtomicBool::new(false);
         let mut tasks = [
-            ScanTask::Sparse {
-                sparse,
-                points: *points,
-                stats: ScanStats::default(),
-                done: &done,
-            },
             ScanTask::PolarRays {
                 points: *points,
                 bins: &mut *plane,
@@ -667,15 +664,21 @@ where
                 done: &done,
                 remapped: 0,
             },
+            ScanTask::Sparse {
+                sparse,
+                points: *points,
+                stats: ScanStats::default(),
+                done: &done,
+            },
         ];
         parallel.run_tasks(&mut tasks);
-        let [ScanTask::Sparse { sparse, stats, .. }, ScanTask::PolarRays {
+        let [ScanTask::PolarRays {
             bins,
             obs,
             minh,
             remapped: early,
             ..
-        }] = tasks
+        }, ScanTask::Sparse { sparse, stats, .. }] = tasks
         else {
             return Err(Error::InvalidConfig);
         };

@@ -8,7 +8,7 @@ use gridcore::{GridMapper, Mode, Parallel, PolarGrid, Sequential, StridedPoints,
 use proptest::prelude::*;
 
 /// Runs each phase's tasks last to first: a result that depended on task order would differ.
-/// (In polar mode the ray task then runs before the sparse task and remaps every cell in the
+/// (In polar mode the sparse task then runs before the ray task, which remaps no cell in the
 /// first phase.)
 struct Reversed;
 
@@ -85,8 +85,8 @@ proptest! {
         let want = single.layers().as_slice().to_vec();
         for (name, (stats, got)) in [
             ("reversed", in_parts(mode, offset, &s0, &s1, parts, &Reversed)),
-            // First to last: in polar mode the sparse task first, so that the ray task remaps
-            // no cell in the first phase.
+            // First to last: in polar mode the ray task first, which then remaps every cell in
+            // the first phase.
             ("sequential", in_parts(mode, offset, &s0, &s1, parts, &Sequential)),
             ("threads", in_parts(mode, offset, &s0, &s1, parts, &Threads)),
         ] {
