@@ -13,18 +13,22 @@ pub fn build_lut(config: PolarConfig) -> Result<SharedLut> {
     gridcore::shared_lut(config).context("polar table")
 }
 
-/// Runs gridcore's tasks on rayon's current pool (the global one, or the one installed).
+/// Runs gridcore's tasks on the calling thread and on rayon's current pool (the one whose
+/// worker calls, or the global one).
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Rayon;
 
 impl gridcore::Parallel for Rayon {
-    /// The tasks in their order, each to the next thread that gets free (the calling one and
-    /// one job per other thread of the pool take them from one queue): so a thread whose tasks
-    /// went faster takes the next, and the last tasks of a phase, which gridcore makes the
-    /// smallest, are the last to start. (rayon's own `par_iter_mut` gives each thread a run of
-    /// consecutive tasks, and a thread whose run went faster waited for the other's.)
+    /// The tasks in their order, each to the next thread that gets free: the calling thread
+    /// takes them from one queue at once, beside one rayon job per other thread of the pool (a
+    /// caller outside the pool counts as one more thread), so no thread hands the phase to
+    /// another and waits for it to start. A thread whose tasks went faster takes the next, and
+    /// the last tasks of a phase, which gridcore makes the smallest, are the last to start.
+    /// (rayon's own `par_iter_mut` gives each thread a run of consecutive tasks, and a thread
+    /// whose run went faster waited for the other's.)
     fn run_tasks<T: gridcore::Task>(&self, tasks: &mut [T]) {
-        let helpers = rayon::current_num_threads()
+        let caller = usize::from(rayon::current_thread_index().is_none());
+        let helpers = (rayon::current_num_threads() + caller)
             .min(tasks.len())
             .saturating_sub(1);
         let queue = std::sync::Mutex::new(tasks.iter_mut());
@@ -36,7 +40,7 @@ impl gridcore::Parallel for Rayon {
                 None => break,
             }
         };
-        rayon::scope(|s| {
+        rayon::in_place_scope(|s| {
             for _ in 0..helpers {
                 s.spawn(|_| work());
             }
@@ -85,8 +89,8 @@ impl Mapper {
         fastest_compute(&mut self.inner, points).with_context(|| format!("{} mapper", mode.name()))
     }
 
-    /// Computes the layers of one scan split into `parts` parts (1 to 16) run on rayon's pool:
-    /// the same bits as [`Mapper::compute`]. In exact mode each part beyond the first takes 6 MB
+    /// Computes the layers of one scan split into `parts` parts (1 to 16) run on the calling
+    /// thread and rayon's current pool ([`Rayon`]): the same bits as [`Mapper::compute`]. In exact mode each part beyond the first takes 6 MB
     /// of extra storage, made on the first call; polar mode takes none.
     pub fn compute_parallel(
         &mut self,

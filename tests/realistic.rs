@@ -198,7 +198,8 @@ fn polar_is_close_to_exact_on_real_kitti_scans() {
 }
 
 /// semgrid's rayon path (`Mapper::compute_parallel`, what `semgrid bench layers --threads N`
-/// runs) gives the single-threaded layers bit for bit on a realistic scan, in both modes.
+/// runs) gives the single-threaded layers bit for bit on a realistic scan, in both modes: from
+/// a thread outside any pool (it works beside the global pool) and from within a pool's worker.
 #[test]
 fn rayon_parts_equal_the_single_threaded_call_on_a_simulated_scan() {
     let cfg = semgrid::simulate::SimConfig::default();
@@ -215,9 +216,16 @@ fn rayon_parts_equal_the_single_threaded_call_on_a_simulated_scan() {
         let mut m = mapper(mode);
         let stats = m.compute(&points).unwrap();
         let want = bits(&m);
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(3)
+            .build()
+            .unwrap();
         for parts in [2, 3, 7] {
             assert_eq!(m.compute_parallel(&points, parts).unwrap(), stats);
             assert!(bits(&m) == want, "{mode:?}, {parts} parts on rayon");
+            let in_pool = pool.install(|| m.compute_parallel(&points, parts)).unwrap();
+            assert_eq!(in_pool, stats);
+            assert!(bits(&m) == want, "{mode:?}, {parts} parts in a pool");
         }
     }
 }

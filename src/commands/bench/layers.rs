@@ -2,7 +2,7 @@
 
 use super::{spread, time_ms};
 use crate::commands::{kitti_points, MapArgs};
-use anyhow::Result;
+use anyhow::{Context, Result};
 use clap::Args;
 use gridcore::StridedPoints;
 use semgrid::mapper::Mapper;
@@ -20,7 +20,7 @@ pub struct LayersBench {
     #[arg(long, default_value_t = 50)]
     reps: usize,
     /// Threads (1-16): 1 is the single-threaded call; N splits the scan into N parts run on
-    /// a pool of N threads.
+    /// the calling thread and N - 1 rayon threads.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=16))]
     threads: u64,
 }
@@ -41,14 +41,19 @@ impl LayersBench {
             .collect::<Result<Vec<_>>>()?;
         let mode = self.map.mode();
         let mut mapper = Mapper::new(mode, self.map.config())?;
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()?;
+        if threads > 1 {
+            // The calling thread works beside rayon's global pool (`mapper::Rayon`): N - 1
+            // workers for N threads.
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads - 1)
+                .build_global()
+                .context("rayon's global pool")?;
+        }
         let compute = |m: &mut Mapper, points: &StridedPoints<'_>| {
             if threads == 1 {
                 m.compute(points)
             } else {
-                pool.install(|| m.compute_parallel(points, threads))
+                m.compute_parallel(points, threads)
             }
         };
         for points in &scans {
@@ -67,7 +72,11 @@ impl LayersBench {
             if threads == 1 {
                 "the single-threaded call".to_string()
             } else {
-                format!("the scan in {threads} parts on {threads} rayon threads")
+                format!(
+                    "the scan in {threads} parts on the calling thread and {} rayon thread{}",
+                    threads - 1,
+                    if threads == 2 { "" } else { "s" }
+                )
             }
         );
         let (median, min, max) = spread(&mut ms);
