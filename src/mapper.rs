@@ -90,8 +90,9 @@ impl Mapper {
     }
 
     /// Computes the layers of one scan split into `parts` parts (1 to 16) run on the calling
-    /// thread and rayon's current pool ([`Rayon`]): the same bits as [`Mapper::compute`]. In exact mode each part beyond the first takes 6 MB
-    /// of extra storage, made on the first call; polar mode takes none.
+    /// thread and rayon's current pool ([`Rayon`]): the same bits as [`Mapper::compute`]. In
+    /// exact mode each part beyond the first takes 6 MB of extra storage, made on the first
+    /// call; polar mode takes none.
     pub fn compute_parallel(
         &mut self,
         points: &StridedPoints<'_>,
