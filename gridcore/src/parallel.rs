@@ -21,8 +21,8 @@
 //!   The ray task comes first, so that an executor that starts the tasks in order starts the
 //!   longer chain (rays, suffix pass, remap) on time. Phase 2 remaps the rest, by `4 * parts`
 //!   bands (at most [`MAX_PARTS`]) of shrinking work (table entries and cells; see
-//!   `PolarLut::remap_bands`), which the threads take in order as they get free, so that
-//!   the last to start are the smallest.
+//!   `PolarLut::remap_bands`); an executor that starts the tasks in order as its threads get
+//!   free (semgrid's and the C ABI's do) starts the smallest last.
 //!
 //! Why the result equals the single-threaded one bit for bit: a ray's contributions are whole
 //! counts (exact in `f32` far beyond any scan) and minima, and neither depends on the order
@@ -53,8 +53,8 @@ const EARLY_STEP: usize = 4;
 
 /// Bands of the polar remap per part in phase 2: more tasks than threads, so that a thread
 /// whose bands went faster takes the next one, whatever the first phase left uneven; each
-/// smaller than the one before, so that a thread that ends first waits at most about one small
-/// band for the others.
+/// smaller than the one before, so that with an executor that starts them in order a thread
+/// that ends first waits at most about one small band for the others.
 const REMAP_BANDS_PER_PART: usize = 4;
 
 /// Most parts one scan may be split into.
@@ -81,7 +81,9 @@ pub trait Task: Send {
 }
 
 /// Runs the tasks of one phase: every task once, in any order, on any threads, and returns
-/// when all have run.
+/// when all have run. (Any order gives the same layers; gridcore lists a phase's tasks so
+/// that an executor that starts them in order, as its threads get free, ends the phase
+/// soonest.)
 pub trait Parallel {
     /// Runs every task of `tasks`.
     fn run_tasks<T: Task>(&self, tasks: &mut [T]);

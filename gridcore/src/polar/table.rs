@@ -86,10 +86,10 @@ impl<E: AsRef<[u32]>> PolarLut<E> {
     /// one that reaches the grid's last, partial group takes it; any after it are empty) of
     /// shrinking work by [`PolarLut::work_before`]: of `n` bands, band `k` (from 0) has a share
     /// `(n - k) / (1 + 2 + ... + n)` of the work, and each ends at the first group border where
-    /// the work from `first` reaches its bands' shares. The threads take the bands in order, so
-    /// the last to start are the smallest, and a thread that ends first waits at most about
-    /// one small band for the others. (Bands of equal cells were up to 1.7x apart in work: the
-    /// cells about the sensor's row overlap more polar bins.)
+    /// the work from `first` reaches its bands' shares. An executor that starts them in order as
+    /// its threads get free starts the smallest last, so that a thread that ends first waits at
+    /// most about one small band for the others. (Bands of equal cells were up to 1.7x apart in
+    /// work: the cells about the sensor's row overlap more polar bins.)
     pub(crate) fn remap_bands(&self, first: usize, cells: usize, out: &mut [usize]) {
         let n = out.len() as u64;
         let end = first + cells.div_ceil(GROUP_CELLS);
