@@ -212,14 +212,14 @@ fn rayon_parts_equal_the_single_threaded_call_on_a_simulated_scan() {
             .map(|v| v.to_bits())
             .collect::<Vec<_>>()
     };
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(3)
+        .build()
+        .unwrap();
     for mode in [Mode::Exact, Mode::Polar] {
         let mut m = mapper(mode);
         let stats = m.compute(&points).unwrap();
         let want = bits(&m);
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(3)
-            .build()
-            .unwrap();
         for parts in [2, 3, 7] {
             assert_eq!(m.compute_parallel(&points, parts).unwrap(), stats);
             assert!(bits(&m) == want, "{mode:?}, {parts} parts on rayon");
