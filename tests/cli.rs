@@ -324,6 +324,72 @@ fn bench_prints_its_figure_last() {
     let words: Vec<&str> = last.split(' ').collect();
     assert_eq!(words[2], format!("points={}", (total + 1) / 3), "{last}");
     figures(last, &words[3..]);
+    // --speedup: one-thread times beside the two-thread ones, and each pair's ratio, which the
+    // two lines' extremes bound.
+    let out = ok(&[
+        "bench",
+        "layers",
+        s(&scan),
+        "--mode",
+        "polar",
+        "--reps",
+        "4",
+        "--threads",
+        "2",
+        "--speedup",
+    ]);
+    let lines: Vec<&str> = out.trim().lines().collect();
+    let value = |line: &str, key: &str| -> f64 {
+        let w = line
+            .split(' ')
+            .find_map(|w| w.strip_prefix(key))
+            .unwrap_or_else(|| panic!("no {key} in {line}"));
+        w.parse().unwrap_or_else(|_| panic!("{line}"))
+    };
+    let [.., one, speedup, last] = lines[..] else {
+        panic!("{out}")
+    };
+    assert!(
+        one.starts_with("one thread, in the same repetitions: "),
+        "{out}"
+    );
+    assert!(speedup.starts_with("speedup per repetition (one thread's time over 2 threads'): "));
+    assert!(speedup.ends_with(" repetitions=4"), "{speedup}");
+    figures(last, &last.split(' ').collect::<Vec<_>>()[3..]);
+    let quartiles: Vec<f64> = speedup
+        .split(' ')
+        .find_map(|w| w.strip_prefix("quartiles="))
+        .unwrap_or_else(|| panic!("{speedup}"))
+        .split('-')
+        .map(|q| q.parse().unwrap_or_else(|_| panic!("{speedup}")))
+        .collect();
+    let [q1, q3] = quartiles[..] else {
+        panic!("{speedup}")
+    };
+    let (lo, median, hi) = (
+        value(speedup, "min="),
+        value(speedup, "median="),
+        value(speedup, "max="),
+    );
+    assert!(
+        0.0 < lo && lo <= q1 && q1 <= median && median <= q3 && q3 <= hi,
+        "{speedup}"
+    );
+    assert!(
+        hi <= value(one, "max_ms=") / value(last, "min_ms=") * 1.000_01,
+        "{out}"
+    );
+    assert!(
+        lo >= value(one, "min_ms=") / value(last, "max_ms=") * 0.999_99,
+        "{out}"
+    );
+    // It needs more than one thread to compare with.
+    let o = semgrid(&["bench", "layers", s(&scan), "--speedup"]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("--threads 2 or more"),
+        "{err}"
+    );
     // Out of 1-16: refused by the argument parser, naming the range.
     let o = semgrid(&["bench", "layers", s(&scan), "--threads", "17"]);
     let err = String::from_utf8_lossy(&o.stderr);

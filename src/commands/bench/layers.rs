@@ -2,7 +2,7 @@
 
 use super::{spread, time_ms};
 use crate::commands::{kitti_points, MapArgs};
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
 use clap::Args;
 use gridcore::StridedPoints;
 use semgrid::mapper::Mapper;
@@ -23,12 +23,22 @@ pub struct LayersBench {
     /// the calling thread and N - 1 rayon threads.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=16))]
     threads: u64,
+    /// With --threads N > 1: also time every repetition on one thread, right beside its
+    /// N-thread run (which goes first alternates), and print each repetition's speedup, its
+    /// one-thread time over its N-thread time. A pair runs within milliseconds, so a change of
+    /// the machine's speed between runs (a shared host's slow spells) moves both of its times
+    /// alike, which separate runs of one and N threads do not.
+    #[arg(long)]
+    speedup: bool,
 }
 
 impl LayersBench {
     /// Times the layers; the last line is the figure.
     pub fn run(self) -> Result<()> {
         let threads = self.threads as usize;
+        if self.speedup && threads == 1 {
+            bail!("--speedup needs --threads 2 or more: it compares N threads with one");
+        }
         let bytes = self
             .scans
             .iter()
@@ -49,24 +59,42 @@ impl LayersBench {
                 .build_global()
                 .context("rayon's global pool")?;
         }
-        let compute = |m: &mut Mapper, points: &StridedPoints<'_>| {
+        let compute = |m: &mut Mapper, points: &StridedPoints<'_>, threads: usize| {
             if threads == 1 {
                 m.compute(points)
             } else {
                 m.compute_parallel(points, threads)
             }
         };
+        let timed = |m: &mut Mapper, points: &StridedPoints<'_>, threads: usize| {
+            let (r, t) = time_ms(|| std::hint::black_box(compute(m, points, threads)));
+            r.map(|_| t)
+        };
         for points in &scans {
-            compute(&mut mapper, points)?;
-        }
-        let mut ms = Vec::with_capacity(self.reps.max(1) * scans.len());
-        for _ in 0..self.reps.max(1) {
-            for points in &scans {
-                let (r, t) = time_ms(|| std::hint::black_box(compute(&mut mapper, points)));
-                r?;
-                ms.push(t);
+            compute(&mut mapper, points, threads)?;
+            if self.speedup {
+                compute(&mut mapper, points, 1)?;
             }
         }
+        let reps = self.reps.max(1);
+        let mut ms = Vec::with_capacity(reps * scans.len());
+        // With --speedup: each repetition's one-thread time, in the order of `ms`.
+        let mut one = Vec::with_capacity(if self.speedup { ms.capacity() } else { 0 });
+        for rep in 0..reps {
+            for points in &scans {
+                if !self.speedup {
+                    ms.push(timed(&mut mapper, points, threads)?);
+                } else if rep % 2 == 0 {
+                    one.push(timed(&mut mapper, points, 1)?);
+                    ms.push(timed(&mut mapper, points, threads)?);
+                } else {
+                    ms.push(timed(&mut mapper, points, threads)?);
+                    one.push(timed(&mut mapper, points, 1)?);
+                }
+            }
+        }
+        // Each pair's speedup, before `spread` sorts the times.
+        let mut ratio: Vec<f64> = one.iter().zip(&ms).map(|(a, b)| a / b).collect();
         println!(
             "threads: {threads} ({})",
             if threads == 1 {
@@ -104,6 +132,26 @@ impl LayersBench {
         let total: usize = scans.iter().map(|p| p.len()).sum();
         if scans.len() > 1 {
             println!("scans: {} in turn, {total} points", scans.len());
+        }
+        if self.speedup {
+            let (median, min, max) = spread(&mut one);
+            println!(
+                "one thread, in the same repetitions: median_ms={median:.3} min_ms={min:.3} \
+                 max_ms={max:.3}"
+            );
+            ratio.sort_by(f64::total_cmp);
+            // The same ranks as `spread`'s median.
+            let at = |q: usize| ratio[(ratio.len() * q / 4).min(ratio.len() - 1)];
+            println!(
+                "speedup per repetition (one thread's time over {threads} threads'): \
+                 median={:.3} quartiles={:.3}-{:.3} min={:.3} max={:.3} repetitions={}",
+                at(2),
+                at(1),
+                at(3),
+                at(0),
+                at(4),
+                ratio.len()
+            );
         }
         println!(
             "layers mode={} points={} median_ms={median:.3} min_ms={min:.3} max_ms={max:.3}",

@@ -24,7 +24,8 @@ pub enum BenchCmd {
     /// one scan computed again and again never needs.
     ///
     /// Prints as its last line: layers mode=<mode> points=<n> median_ms=<x> min_ms=<y> max_ms=<z>
-    /// (with several scans: n is their mean number of points, the times those of single scans)
+    /// (with several scans: n is their mean number of points, the times those of single scans;
+    /// with --speedup, the --threads times, after a line of each pair's speedup)
     Layers(layers::LayersBench),
     /// The floor under a layer computation: read every point of the scan once and write the
     /// five planes once, nothing else, single thread (what no mapper can beat).
