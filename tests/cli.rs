@@ -375,12 +375,14 @@ fn bench_prints_its_figure_last() {
         0.0 < lo && lo <= q1 && q1 <= median && median <= q3 && q3 <= hi,
         "{speedup}"
     );
+    // Every figure is printed to 3 decimals: each may be off by half of the last one.
+    let r = 0.0005;
     assert!(
-        hi <= value(one, "max_ms=") / value(last, "min_ms=") * 1.000_01,
+        hi - r <= (value(one, "max_ms=") + r) / (value(last, "min_ms=") - r),
         "{out}"
     );
     assert!(
-        lo >= value(one, "min_ms=") / value(last, "max_ms=") * 0.999_99,
+        lo + r >= (value(one, "min_ms=") - r) / (value(last, "max_ms=") + r),
         "{out}"
     );
     // It needs more than one thread to compare with.

@@ -24,10 +24,12 @@ pub struct LayersBench {
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=16))]
     threads: u64,
     /// With --threads N > 1: also time every repetition on one thread, right beside its
-    /// N-thread run (which goes first alternates), and print each repetition's speedup, its
-    /// one-thread time over its N-thread time. A pair runs within milliseconds, so a change of
-    /// the machine's speed between runs (a shared host's slow spells) moves both of its times
-    /// alike, which separate runs of one and N threads do not.
+    /// N-thread run (which goes first alternates; each timed run follows an untimed one of its
+    /// own thread count, which leaves the caches as a run of that count finds them), and print
+    /// each repetition's speedup, its one-thread time over its N-thread time. A pair runs
+    /// within milliseconds, so a change of the machine's speed between runs (a shared host's
+    /// slow spells) moves both of its times alike, which separate runs of one and N threads do
+    /// not.
     #[arg(long)]
     speedup: bool,
 }
@@ -70,6 +72,14 @@ impl LayersBench {
             let (r, t) = time_ms(|| std::hint::black_box(compute(m, points, threads)));
             r.map(|_| t)
         };
+        // With --speedup, a run of one thread count follows one of the other, which left the
+        // caches as that one uses them (on one core's, or spread over the cores'): an untimed
+        // run of the same count first puts them as the timed run finds them in a run of its
+        // own.
+        let settled = |m: &mut Mapper, points: &StridedPoints<'_>, threads: usize| {
+            compute(m, points, threads)?;
+            timed(m, points, threads)
+        };
         for points in &scans {
             compute(&mut mapper, points, threads)?;
             if self.speedup {
@@ -85,11 +95,11 @@ impl LayersBench {
                 if !self.speedup {
                     ms.push(timed(&mut mapper, points, threads)?);
                 } else if rep % 2 == 0 {
-                    one.push(timed(&mut mapper, points, 1)?);
-                    ms.push(timed(&mut mapper, points, threads)?);
+                    one.push(settled(&mut mapper, points, 1)?);
+                    ms.push(settled(&mut mapper, points, threads)?);
                 } else {
-                    ms.push(timed(&mut mapper, points, threads)?);
-                    one.push(timed(&mut mapper, points, 1)?);
+                    ms.push(settled(&mut mapper, points, threads)?);
+                    one.push(settled(&mut mapper, points, 1)?);
                 }
             }
         }
