@@ -6,8 +6,8 @@ use super::*;
 /// Per-mapper polar accumulation state, in caller-provided `f32` storage of
 /// [`PolarGrid::required_len`] values.
 ///
-/// Layout: the bin plane in two halves (a value per polar bin in each, the bins by the sectors
-/// of [`PolarConfig::bins`]), then the per-azimuth and per-range factor tables and the sector
+/// Layout: the bin plane (two values per polar bin, side by side, the bins by the sectors of
+/// [`PolarConfig::bins`]), then the per-azimuth and per-range factor tables and the sector
 /// table (two values per sector: where it starts in the plane and how many range bins it
 /// keeps, as `u32` bits).
 #[derive(Debug)]
@@ -21,18 +21,19 @@ pub struct PolarGrid<B> {
 
 /// Views of a polar grid's storage.
 ///
-/// The bin plane holds one of two things, by phase of the scan. While rays are added
-/// ([`add_scan`]) each bin holds its *ray ends*: rays ending here (first half), steepest
-/// slope z / r among them (second half). The suffix pass that ends it turns them, in place,
-/// into *bin values*: the weight factor (passing rays x azimuth factor x range factor) and the
-/// lowest passing height \[m\], which [`PolarGrid::remap`] reads (two gathers with one index
-/// where the target has them); the next scan's [`add_scan`] first resets them to empty ray
-/// ends. Where no ray ends or passes, the slope and the height are +inf (the height NaN in
-/// the first range bin, +inf times 0): above every real one, so that plain comparisons take
-/// the minima, which NaN-aware minima took with a NaN there (three instructions instead of one
-/// per vector of bins). The same bits for every scan whose slopes are finite.
+/// The bin plane holds one of two things, by phase of the scan, as a pair of values per bin
+/// (bin `b` at `2b` and `2b + 1`). While rays are added ([`add_scan`]) each bin holds its
+/// *ray ends*: rays ending here (first), steepest slope z / r among them (second). The suffix
+/// pass that ends it turns them, in place, into *bin values*: the weight factor (passing rays
+/// x azimuth factor x range factor) and the lowest passing height \[m\], which
+/// [`PolarGrid::remap`] reads (both in one 64-bit load in the AVX2 copy); the next scan's
+/// [`add_scan`] first resets them to empty ray ends. Where no ray ends or passes, the slope
+/// and the height are +inf (the height NaN in the first range bin, +inf times 0): above every
+/// real one, so that plain comparisons take the minima, which NaN-aware minima took with a NaN
+/// there (three instructions instead of one per vector of bins). The same bits for every scan
+/// whose slopes are finite.
 pub(crate) struct Parts<'a> {
-    /// The two halves: ray ends before the suffix pass, bin values after (see above).
+    /// The pairs: ray ends before the suffix pass, bin values after (see above).
     pub(crate) bins: &'a mut [f32],
     /// The factors and the sector table, read-only during a scan.
     pub(crate) tables: Tables<'a>,
@@ -229,78 +230,83 @@ pub(crate) fn add_scan_avx2(
     suffix_pass(bins, tables, height_offset);
 }
 
-/// The suffix pass (see [`add_scan`]) over every sector of the bin plane `bins`: its first half
-/// holds the counts (then the weights), its second the slopes (then the heights).
+/// The suffix pass (see [`add_scan`]) over every sector of the bin plane `bins`: per bin a
+/// count and a slope (then a weight and a height).
 #[inline(always)]
 fn suffix_pass(bins: &mut [f32], tables: &Tables<'_>, height_offset: f32) {
     let cfg = tables.config;
     let dr = cfg.range_bin_m;
-    let (first, second) = halves(bins);
+    let pairs = pairs(bins);
     for s in 0..cfg.sectors() {
         let (start, reach) = tables.sector(s);
         let width = cfg.sector_width(s);
-        let rows = start..start + SECTOR * (reach + 1);
-        let (Some(counts), Some(slopes)) = (first.get_mut(rows.clone()), second.get_mut(rows))
-        else {
+        let Some(sector) = pairs.get_mut(start..start + SECTOR * (reach + 1)) else {
             return;
         };
         // The sector's azimuth factors, 0 past its width (a last sector narrower than 16 bins
-        // keeps 16 in each row; no point and no table entry uses the others): whole rows of
-        // 16 bins, so that the loop over a row vectorises.
-        let mut azimuth_factor = [0.0f32; SECTOR];
+        // keeps 16 in each row; no point and no table entry uses the others), at the even
+        // places of a row's 32 values (its bins' counts, then weights): whole rows, so that
+        // the loop over a row vectorises.
+        let mut azimuth_factor = [0.0f32; 2 * SECTOR];
         let factors = tables.azimuth_factor.get(s * SECTOR..s * SECTOR + width);
-        for (a, &f) in azimuth_factor.iter_mut().zip(factors.unwrap_or(&[])) {
+        for (a, &f) in azimuth_factor
+            .iter_mut()
+            .step_by(2)
+            .zip(factors.unwrap_or(&[]))
+        {
             *a = f;
         }
-        let mut passing = [0.0f32; SECTOR];
-        let mut steepest = [f32::INFINITY; SECTOR];
-        let (count_rows, _) = counts.as_chunks_mut::<SECTOR>();
-        let (slope_rows, _) = slopes.as_chunks_mut::<SECTOR>();
-        let mut rows = count_rows.iter_mut().zip(slope_rows.iter_mut()).rev();
-        // The overflow row seeds the accumulators: rays that pass every kept range bin.
-        if let Some((over_counts, over_slopes)) = rows.next() {
-            passing = *over_counts;
-            steepest = *over_slopes;
+        let (rows, _) = sector.as_chunks_mut::<SECTOR>();
+        let mut rows = rows.iter_mut().rev();
+        // The accumulators, placed as a row's values: per bin the rays passing (even places)
+        // and the steepest slope among them (odd). The overflow row seeds them: rays that pass
+        // every kept range bin.
+        let mut passing = [[0.0f32, f32::INFINITY]; SECTOR];
+        if let Some(over) = rows.next() {
+            passing = *over;
         }
-        for ((weights, heights), j) in rows.zip((0..reach).rev()) {
+        let passing = passing.as_flattened_mut();
+        for (row, j) in rows.zip((0..reach).rev()) {
             let range_factor = tables.range_factor.get(j).copied().unwrap_or(0.0);
             let r_in = j as f32 * dr;
             let r_out = r_in + dr;
-            // Ray ends in, bin values out (the same two slots), a row at a time through
-            // locals, which the compiler keeps in vector registers.
-            let (ending, ending_slope) = (*weights, *heights);
-            let (mut w, mut h) = ([0.0f32; SECTOR], [0.0f32; SECTOR]);
-            for k in 0..SECTOR {
-                let r = if steepest[k] < 0.0 { r_out } else { r_in };
-                w[k] = passing[k] * azimuth_factor[k] * range_factor;
-                h[k] = height_offset + steepest[k] * r;
-                passing[k] += ending[k];
-                steepest[k] = if ending_slope[k] < steepest[k] {
-                    ending_slope[k]
+            let Ok(row) = <&mut [f32; 2 * SECTOR]>::try_from(row.as_flattened_mut()) else {
+                return;
+            };
+            // Ray ends in, bin values out (the same two places), a row at a time through
+            // locals, which the compiler keeps in vector registers. Every place computes both
+            // values and keeps its own, so that the loop needs no shuffle between the bins'
+            // counts and slopes.
+            let mut values = [0.0f32; 2 * SECTOR];
+            for (k, acc) in passing.iter_mut().enumerate() {
+                let x = *acc;
+                let r = if x < 0.0 { r_out } else { r_in };
+                let weight = x * azimuth_factor[k] * range_factor;
+                let height = height_offset + x * r;
+                let ending = row[k];
+                let steepest = if ending < x { ending } else { x };
+                (values[k], *acc) = if k % 2 == 0 {
+                    (weight, x + ending)
                 } else {
-                    steepest[k]
+                    (height, steepest)
                 };
             }
-            (*weights, *heights) = (w, h);
+            *row = values;
         }
     }
 }
 
-/// The two halves of a bin plane: per bin a count (a weight after the suffix pass), then per
-/// bin a slope (a height).
+/// A bin plane's bins: per bin a count (a weight after the suffix pass) and a slope (a
+/// height).
 #[inline(always)]
-fn halves(plane: &mut [f32]) -> (&mut [f32], &mut [f32]) {
-    let n = plane.len() / 2;
-    let (first, second) = plane.split_at_mut(n);
-    (first, second.get_mut(..n).unwrap_or(&mut []))
+fn pairs(plane: &mut [f32]) -> &mut [[f32; 2]] {
+    plane.as_chunks_mut::<2>().0
 }
 
 /// Empties a bin plane: no ray, no slope (+inf, see [`Parts`]).
 #[inline(always)]
 fn clear_bins(plane: &mut [f32]) {
-    let (counts, slopes) = halves(plane);
-    counts.fill(0.0);
-    slopes.fill(f32::INFINITY);
+    pairs(plane).fill([0.0, f32::INFINITY]);
 }
 
 with_avx2_copy! {
@@ -320,7 +326,7 @@ fn add_rays_to | add_rays_to_avx2(bins: &mut [f32], tables: &Tables<'_>, points:
     let Some(last_sector) = sectors.len().checked_sub(1) else {
         return;
     };
-    let (counts, slopes) = halves(bins);
+    let pairs = pairs(bins);
     PointChunk::new().for_each(points, |c, _| {
         for (k, (i, s)) in index.iter_mut().zip(slope.iter_mut()).enumerate() {
             let (x, y) = (c.x[k], c.y[k]);
@@ -344,7 +350,7 @@ fn add_rays_to | add_rays_to_avx2(bins: &mut [f32], tables: &Tables<'_>, points:
         }
         for (&i, &s) in index.iter().zip(slope.iter()).take(c.len) {
             let i = i as usize;
-            if let (Some(count), Some(steepest)) = (counts.get_mut(i), slopes.get_mut(i)) {
+            if let Some([count, steepest]) = pairs.get_mut(i) {
                 *count += 1.0;
                 *steepest = if s < *steepest { s } else { *steepest };
             }

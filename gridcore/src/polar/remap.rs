@@ -39,6 +39,7 @@ pub(crate) fn remap_cells<E: AsRef<[u32]>>(
         observability,
         min_observed,
         |_, _| {},
+        add_slot,
     );
 }
 
@@ -73,6 +74,7 @@ pub(crate) fn remap_cells_avx2<E: AsRef<[u32]>>(
         observability,
         min_observed,
         prefetch,
+        |sums, slot, pairs, last| add_slot_avx2(sums, slot, pairs, last),
     );
 }
 
@@ -82,7 +84,8 @@ pub(crate) fn remap_cells_avx2<E: AsRef<[u32]>>(
 const PREFETCH_AHEAD: usize = 2048;
 
 /// The remap of [`remap_cells`], with `prefetch(slots, at)` called for the table lines from
-/// word `at` on, ahead of each block.
+/// word `at` on, ahead of each block, and `add_slot` ([`add_slot`] or its AVX copy) for each
+/// slot of a block.
 #[inline(always)]
 fn remap_groups<E: AsRef<[u32]>>(
     lut: &PolarLut<E>,
@@ -91,9 +94,10 @@ fn remap_groups<E: AsRef<[u32]>>(
     observability: &mut [f32],
     min_observed: &mut [f32],
     prefetch: impl Fn(&[u32], usize) + Copy,
+    add_slot: impl Fn(&mut Sums, &[u32; BLOCK_CELLS], &[[f32; 2]], u32) + Copy,
 ) {
     let (offsets, order, slots) = lut.parts();
-    let (weights, heights) = values.split_at(values.len() / 2);
+    let (pairs, _) = values.as_chunks::<2>();
     let groups = observability
         .chunks_mut(GROUP_CELLS)
         .zip(min_observed.chunks_mut(GROUP_CELLS));
@@ -118,7 +122,7 @@ fn remap_groups<E: AsRef<[u32]>>(
             places,
             slots,
         };
-        group.remap(weights, heights, obs, minh, prefetch);
+        group.remap(pairs, obs, minh, prefetch, add_slot);
     }
 }
 
@@ -132,27 +136,25 @@ struct Group<'a> {
 
 impl Group<'_> {
     /// The group's cells into `obs` and `minh` (its first cells, all of them but in the grid's
-    /// last group) from the bin plane's two halves after the suffix pass.
+    /// last group) from the bin plane's pairs after the suffix pass.
     ///
-    /// Every block is gathered lane by lane over its slots, without a branch: the compiler may
-    /// turn the lanes into vector gathers where it judges them faster (for Zen 2, AVX2, it does
-    /// not and keeps scalar loads). The blocks' results go to the planes in the cells' order
-    /// last, so that they are rounded 8 at a time.
+    /// Every block is summed over its slots, 8 lanes at a time, without a branch. The blocks'
+    /// results go to the planes in the cells' order last, so that they are rounded 8 at a
+    /// time.
     #[inline(always)]
     fn remap(
         &self,
-        weights: &[f32],
-        heights: &[f32],
+        pairs: &[[f32; 2]],
         obs: &mut [f32],
         minh: &mut [f32],
         prefetch: impl Fn(&[u32], usize),
+        add_slot: impl Fn(&mut Sums, &[u32; BLOCK_CELLS], &[[f32; 2]], u32),
     ) {
-        // Clamping a bin to the plane keeps the gathers free of bounds checks; only a table of
-        // another configuration (refused before) could hold a bin past the plane.
-        let Some(last) = weights.len().min(heights.len()).checked_sub(1) else {
+        // The last bin, to clamp the bins to (see `add_slot`).
+        let Some(last) = pairs.len().checked_sub(1) else {
             return;
         };
-        // In u32 (the gathers take 32-bit indices): the bins fit 22 bits.
+        // In u32, as the table's bins (they fit 22 bits).
         let last = last.min(BIN_MASK as usize) as u32;
         let mut rays = [0.0f32; GROUP_CELLS];
         let mut height = [0.0f32; GROUP_CELLS];
@@ -171,22 +173,14 @@ impl Group<'_> {
                 prefetch(self.slots, ends[0] as usize + PREFETCH_AHEAD + 16 * line);
             }
             let (block, _) = block.as_chunks::<BLOCK_CELLS>();
-            let mut acc = [0.0f32; BLOCK_CELLS];
-            let mut low = [f32::INFINITY; BLOCK_CELLS];
+            let mut sums = Sums {
+                acc: [0.0; BLOCK_CELLS],
+                low: [f32::INFINITY; BLOCK_CELLS],
+            };
             for slot in block {
-                for lane in 0..BLOCK_CELLS {
-                    let p = slot[lane];
-                    // The halves share the index (two gathers where the compiler uses them).
-                    let i = (p & BIN_MASK).min(last) as usize;
-                    let (weight, lowest_height) = (weights[i], heights[i]);
-                    acc[lane] += (p >> BIN_BITS) as f32 * weight;
-                    low[lane] = if lowest_height < low[lane] {
-                        lowest_height
-                    } else {
-                        low[lane]
-                    };
-                }
+                add_slot(&mut sums, slot, pairs, last);
             }
+            let Sums { acc, low } = sums;
             // The exact layer counts whole rays: round the estimate to one. A cell estimated at
             // no ray has no observed height either.
             for lane in 0..BLOCK_CELLS {
@@ -204,4 +198,66 @@ impl Group<'_> {
             *minh = height[usize::from(place)];
         }
     }
+}
+
+/// A block's running sums over its slots, one lane per cell: the estimated rays (weights
+/// times the entries' factors) and the lowest passing height.
+struct Sums {
+    acc: [f32; BLOCK_CELLS],
+    low: [f32; BLOCK_CELLS],
+}
+
+/// Adds one slot of a block (its 8 entries, a cell's each) to `sums`, lane by lane, from the
+/// bin values `pairs` (every bin clamped to `last`: only a table of another configuration,
+/// refused before, could hold a bin past the plane, and the clamp keeps the loads free of
+/// bounds checks).
+#[inline(always)]
+fn add_slot(sums: &mut Sums, slot: &[u32; BLOCK_CELLS], pairs: &[[f32; 2]], last: u32) {
+    let lanes = sums.acc.iter_mut().zip(sums.low.iter_mut());
+    for (&p, (acc, low)) in slot.iter().zip(lanes) {
+        let [weight, lowest_height] = pairs[(p & BIN_MASK).min(last) as usize];
+        *acc += (p >> BIN_BITS) as f32 * weight;
+        *low = if lowest_height < *low {
+            lowest_height
+        } else {
+            *low
+        };
+    }
+}
+
+/// [`add_slot`] in AVX vectors, for the AVX2 copy: each bin's two values in one 64-bit load,
+/// two bins to a 128-bit half, and the 8 weights and 8 heights split out of the 16 values by
+/// two shuffles. Written lane by lane, the compiler loads the 16 values one by one (and
+/// inserts each into its vector), or, for a CPU with AVX-512, gathers them: both slower
+/// (`docs/performance-log.md`, "The bin values in pairs"). The same operations on the same
+/// values as `add_slot`, lane for lane (a product, then a sum: no fused multiply-add; the
+/// minimum that keeps the running one unless the new height is lower), so the same bits.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+#[cfg_attr(target_feature = "avx512f", target_feature(enable = "avx512f"))]
+#[inline]
+fn add_slot_avx2(sums: &mut Sums, slot: &[u32; BLOCK_CELLS], pairs: &[[f32; 2]], last: u32) {
+    use core::arch::x86_64::{
+        __m256, __m256i, _mm256_add_ps, _mm256_castpd_ps, _mm256_cvtepi32_ps, _mm256_min_ps,
+        _mm256_mul_ps, _mm256_setr_pd, _mm256_shuffle_ps,
+    };
+    // Lane k's bin values as one f64's bits, weight in the low half (the clamp right at the
+    // load, where the compiler sees it bound the index).
+    let pair =
+        |k: usize| bytemuck::cast::<[f32; 2], f64>(pairs[(slot[k] & BIN_MASK).min(last) as usize]);
+    // 128-bit halves (0, 1 | 4, 5) and (2, 3 | 6, 7): a shuffle within the halves then puts
+    // the weights, and the heights, of lanes 0-7 in order.
+    let a = _mm256_castpd_ps(_mm256_setr_pd(pair(0), pair(1), pair(4), pair(5)));
+    let b = _mm256_castpd_ps(_mm256_setr_pd(pair(2), pair(3), pair(6), pair(7)));
+    let weights = _mm256_shuffle_ps::<0b10_00_10_00>(a, b);
+    let heights = _mm256_shuffle_ps::<0b11_01_11_01>(a, b);
+    // The factors: below 2^10, the same as a signed conversion.
+    let factors = _mm256_cvtepi32_ps(bytemuck::cast::<[u32; BLOCK_CELLS], __m256i>(
+        slot.map(|p| p >> BIN_BITS),
+    ));
+    let acc: __m256 = bytemuck::cast(sums.acc);
+    let low: __m256 = bytemuck::cast(sums.low);
+    sums.acc = bytemuck::cast(_mm256_add_ps(acc, _mm256_mul_ps(factors, weights)));
+    // `minps(x, y)` is `x < y ? x : y`: the new height where it is lower, else the running one.
+    sums.low = bytemuck::cast(_mm256_min_ps(heights, low));
 }

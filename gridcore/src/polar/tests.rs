@@ -121,7 +121,6 @@ fn a_scans_bin_values_are_those_of_a_plain_per_bin_count() {
             }
         }
         let Parts { bins, tables } = grid.parts();
-        let half = bins.len() / 2;
         let mut start = 0;
         let mut checked = 0;
         for s in 0..cfg.sectors() {
@@ -145,15 +144,15 @@ fn a_scans_bin_values_are_those_of_a_plain_per_bin_count() {
                     };
                     let i = start + j * SECTOR + lane;
                     assert_eq!(
-                        bins[i].to_bits(),
+                        bins[2 * i].to_bits(),
                         weight.to_bits(),
                         "weight, bin ({a}, {j})"
                     );
                     if passing.is_empty() {
-                        assert!(!bins[half + i].is_finite(), "height, bin ({a}, {j})");
+                        assert!(!bins[2 * i + 1].is_finite(), "height, bin ({a}, {j})");
                     } else {
                         let h = offset + steepest * r;
-                        assert_eq!(bins[half + i].to_bits(), h.to_bits(), "height ({a}, {j})");
+                        assert_eq!(bins[2 * i + 1].to_bits(), h.to_bits(), "height ({a}, {j})");
                         checked += 1;
                     }
                 }
@@ -180,12 +179,12 @@ fn the_blocked_remap_equals_a_plain_per_cell_remap() {
     )
     .unwrap();
     let bins = cfg.bins();
-    // The plane's two halves: every bin's weight, then every bin's height.
+    // The plane's pairs: bin k's weight at 2k, its height at 2k + 1.
     let mut values = vec![0.0f32; 2 * bins];
     for k in 0..bins {
         let h = (k * 7919 % 1000) as f32 / 100.0 - 5.0;
-        values[k] = (k % 13) as f32 * 0.37;
-        values[bins + k] = match (k % 13, k % 5) {
+        values[2 * k] = (k % 13) as f32 * 0.37;
+        values[2 * k + 1] = match (k % 13, k % 5) {
             (0, 0) => f32::NAN,
             (0, _) => f32::INFINITY,
             (_, 1) => -1000.0 - k as f32,
@@ -193,7 +192,7 @@ fn the_blocked_remap_equals_a_plain_per_cell_remap() {
         };
     }
     // Bin 0 (the padding of cells without entries) lowest of all.
-    values[bins] = -1e6;
+    values[1] = -1e6;
     let mut obs = vec![0.0f32; CELLS];
     let mut minh = vec![0.0f32; CELLS];
     remap_cells(&lut, &values, 0, &mut obs, &mut minh);
@@ -207,8 +206,8 @@ fn the_blocked_remap_equals_a_plain_per_cell_remap() {
         for (&bin, &sum) in scratch.bins.iter().zip(scratch.sums.iter()).take(n) {
             let w = ((f64::from(sum) * inv * WEIGHT_SCALE + 0.5) as u32).min(WEIGHT_MASK);
             let i = bin as usize;
-            acc += w as f32 * values[i];
-            low = low.min(values[bins + i]);
+            acc += w as f32 * values[2 * i];
+            low = low.min(values[2 * i + 1]);
         }
         let rays = (acc + 0.5) as i32 as f32;
         let h = if acc >= 0.5 { low } else { f32::NAN };
