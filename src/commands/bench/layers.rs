@@ -24,12 +24,12 @@ pub struct LayersBench {
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=16))]
     threads: u64,
     /// With --threads N > 1: also time every repetition on one thread, right beside its
-    /// N-thread run (which goes first alternates; each timed run follows an untimed one of its
-    /// own thread count, which leaves the caches as a run of that count finds them), and print
-    /// each repetition's speedup, its one-thread time over its N-thread time. A pair runs
-    /// within milliseconds, so a change of the machine's speed between runs (a shared host's
-    /// slow spells) moves both of its times alike, which separate runs of one and N threads do
-    /// not.
+    /// N-thread run (which goes first alternates), and print each repetition's speedup, its
+    /// one-thread time over its N-thread time. Each timed run follows an untimed one of the
+    /// same thread count and scan, so that it finds the caches as a run of that count leaves
+    /// them (with several scans, a scan then follows itself, not the scan before). A pair runs
+    /// within milliseconds, so a change of the machine's speed (a shared host's slow spells)
+    /// moves both of its times alike, which separate runs of one and N threads do not.
     #[arg(long)]
     speedup: bool,
 }
