@@ -256,23 +256,20 @@ fn suffix_pass(bins: &mut [f32], tables: &Tables<'_>, height_offset: f32) {
         {
             *a = f;
         }
-        let (rows, _) = sector.as_chunks_mut::<SECTOR>();
+        // Rows of 16 bins, each a count and a slope (then a weight and a height).
+        let (rows, _) = sector.as_flattened_mut().as_chunks_mut::<{ 2 * SECTOR }>();
         let mut rows = rows.iter_mut().rev();
         // The accumulators, placed as a row's values: per bin the rays passing (even places)
-        // and the steepest slope among them (odd). The overflow row seeds them: rays that pass
-        // every kept range bin.
-        let mut passing = [[0.0f32, f32::INFINITY]; SECTOR];
-        if let Some(over) = rows.next() {
-            passing = *over;
-        }
-        let passing = passing.as_flattened_mut();
+        // and the steepest slope among them (odd). The overflow row, which every sector has,
+        // seeds them: rays that pass every kept range bin.
+        let Some(over) = rows.next() else {
+            continue;
+        };
+        let mut passing = *over;
         for (row, j) in rows.zip((0..reach).rev()) {
             let range_factor = tables.range_factor.get(j).copied().unwrap_or(0.0);
             let r_in = j as f32 * dr;
             let r_out = r_in + dr;
-            let Ok(row) = <&mut [f32; 2 * SECTOR]>::try_from(row.as_flattened_mut()) else {
-                return;
-            };
             // Ray ends in, bin values out (the same two places), a row at a time through
             // locals, which the compiler keeps in vector registers. Every place computes both
             // values and keeps its own, so that the loop needs no shuffle between the bins'
